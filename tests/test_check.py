@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
+from tigrid.check.conflicts import nominal_conflicts, pair_conflicts
 from tigrid.cli import main
-from tigrid.conflicts import nominal_conflicts, pair_conflicts
-from tigrid.geometry import NominalMotion, Path
-from tigrid.scenario import AfterGoal, Line, load_scenario, parse_scenario
+from tigrid.model.geometry import NominalMotion, Route
+from tigrid.model.scenario import AfterGoal, Line, load_scenario, parse_scenario
 
 # method.md states meeting times to 0.01 s and places to 0.1 mm, from inputs rounded to
 # four digits (14.14 for 10 sqrt 2, ...), which shift the meetings by <= 0.002 s.
@@ -54,7 +54,7 @@ def test_paper_example2_conflicts(scenarios_dir):
 
 
 def motion(a, b, radius, speed, t_start=0.0, after=AfterGoal.VANISH, name="m"):
-    return NominalMotion(Path(a, [Line(b)]), radius, name, speed, t_start, after)
+    return NominalMotion(Route(a, [Line(b)]), radius, name, speed, t_start, after)
 
 
 def test_grazing_contact_between_samples_is_found():

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tigrid.eikonal import solve
+from tigrid.planning.eikonal import solve
 
 ROOT = Path(__file__).resolve().parent.parent
 SOLVERS = ("relax", "fmm")
@@ -154,9 +154,9 @@ def test_degenerate_and_odd_shapes(shape):
 
 
 def _scenario_stgs():
-    from tigrid.geometry import desired_arrival, path_of
-    from tigrid.scenario import load_scenario
-    from tigrid.stg import object_stg
+    from tigrid.model.geometry import desired_arrival, path_of
+    from tigrid.model.scenario import load_scenario
+    from tigrid.planning.stg import object_stg
 
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         scenario = load_scenario(path)
@@ -189,7 +189,7 @@ def test_relax_matches_fmm_on_every_bundled_scenario():
 @pytest.fixture
 def parallel_dataflow(monkeypatch):
     """Force the multi-worker dataflow schedule even on the small test grids."""
-    from tigrid.eikonal import relax
+    from tigrid.planning.eikonal import relax
 
     monkeypatch.setattr(relax, "MIN_PARALLEL_TILES", 1)
 
@@ -198,8 +198,8 @@ def parallel_dataflow(monkeypatch):
 def test_relax_is_bitwise_repeatable_and_schedule_independent(monkeypatch, shape):
     # Every schedule relaxes each cell after its upstream and before its downstream
     # neighbours, so all of them must give the serial Gauss-Seidel sweep's exact bits.
-    from tigrid.eikonal import _instance, relax
-    from tigrid.eikonal._common import prepare
+    from tigrid.planning.eikonal import _instance, relax
+    from tigrid.planning.eikonal._common import prepare
 
     speed, source = random_map(shape, 7, varying=True)
     problem = prepare(speed, source, (0.7, 1.1))
@@ -223,7 +223,7 @@ import hashlib, json, sys
 import numpy as np
 sys.path.insert(0, {root!r})
 from tests.test_eikonal import random_map, STG_SHAPE
-from tigrid.eikonal import solve
+from tigrid.planning.eikonal import solve
 from tigrid import runtime
 speed, source = random_map(STG_SHAPE, 3, varying=True)
 T = solve(speed, source, (1.0, 0.5))
@@ -312,7 +312,7 @@ def test_invalid_arguments_raise_value_error_naming_them(kwargs, match):
 
 
 def test_return_info_and_solver_enum():
-    from tigrid.scenario import Solver
+    from tigrid.model.scenario import Solver
 
     T, info = solve(np.ones(SQUARE), (3, 4), solver=Solver.FMM, return_info=True)
     assert info["solver"] == "fmm" and info["shape"] == SQUARE

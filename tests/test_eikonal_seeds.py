@@ -9,7 +9,7 @@ relaxed cell had changed, so the neighbouring tiles were never marked dirty.
 import numpy as np
 import pytest
 
-from tigrid.eikonal import solve
+from tigrid.planning.eikonal import solve
 
 
 @pytest.mark.parametrize("solver_source", [(65, 65), (64, 64), (0, 32), (33, 63)])

@@ -5,19 +5,19 @@ import math
 import numpy as np
 import pytest
 
-from tigrid.geometry import (
+from tigrid.model.geometry import (
     NominalMotion,
-    Path,
     PiecewiseMotion,
+    Route,
     desired_arrival,
     nominal_motion,
     path_of,
 )
-from tigrid.scenario import AfterGoal, Arc, Line, load_scenario
+from tigrid.model.scenario import AfterGoal, Arc, Line, load_scenario
 
 
 def test_line_closed_form():
-    path = Path((1.0, 2.0), [Line((4.0, 6.0))])
+    path = Route((1.0, 2.0), [Line((4.0, 6.0))])
     assert path.length == pytest.approx(5.0)
     s = np.linspace(0, 5, 11)
     expected = np.stack([1 + 0.6 * s, 2 + 0.8 * s], axis=-1)
@@ -30,7 +30,7 @@ def test_line_closed_form():
 def test_arc_closed_form(sweep):
     centre, r, a0 = np.array([3.0, -1.0]), 2.5, math.radians(30)
     start = centre + r * np.array([math.cos(a0), math.sin(a0)])
-    path = Path(tuple(start), [Arc(tuple(centre), sweep)])
+    path = Route(tuple(start), [Arc(tuple(centre), sweep)])
     turn = math.copysign(1, sweep)
     assert path.length == pytest.approx(r * math.radians(abs(sweep)))
     s = np.linspace(0, path.length, 17)
@@ -45,7 +45,7 @@ def test_arc_closed_form(sweep):
 
 
 def test_heading_is_the_derivative_of_position():
-    path = Path((0.0, 0.0), [Line((10.0, 0.0)), Arc((10.0, 5.0), 120.0), Line((0.0, 20.0))])
+    path = Route((0.0, 0.0), [Line((10.0, 0.0)), Arc((10.0, 5.0), 120.0), Line((0.0, 20.0))])
     s = np.linspace(0.01, path.length - 0.01, 200)
     h = 1e-6
     tangent = (path.position(s + h) - path.position(s - h)) / (2 * h)
@@ -57,7 +57,7 @@ def test_heading_is_the_derivative_of_position():
 def test_composite_chain_is_continuous():
     segs = [Line((100.0, 0.0)), Arc((100.0, 50.0), 90.0), Line((150.0, 150.0)),
             Arc((100.0, 150.0), -45.0)]
-    path = Path((0.0, 0.0), segs)
+    path = Route((0.0, 0.0), segs)
     np.testing.assert_allclose(path.segment_ends,
                                np.cumsum([100, 25 * math.pi, 100, 50 * math.pi / 4]))
     eps = 1e-9
@@ -73,9 +73,9 @@ def test_composite_chain_is_continuous():
 
 
 def test_clipping_shapes_and_straightness():
-    path = Path((0.0, 0.0), [Line((1.0, 0.0)), Line((3.0, 0.0))])
+    path = Route((0.0, 0.0), [Line((1.0, 0.0)), Line((3.0, 0.0))])
     assert path.is_straight()
-    assert not Path((0.0, 0.0), [Line((1.0, 0.0)), Line((1.0, 1.0))]).is_straight()
+    assert not Route((0.0, 0.0), [Line((1.0, 0.0)), Line((1.0, 1.0))]).is_straight()
     np.testing.assert_allclose(path.position([-1.0, 10.0]), [(0, 0), (3, 0)])
     assert path.position(np.zeros((4, 5))).shape == (4, 5, 2)
     assert path.heading(np.zeros((4, 5))).shape == (4, 5)
@@ -83,13 +83,13 @@ def test_clipping_shapes_and_straightness():
 
 
 def test_subtasks():
-    path = Path((0.0, 0.0), [Line((10.0, 0.0), arrive=2.0), Line((10.0, 5.0)),
+    path = Route((0.0, 0.0), [Line((10.0, 0.0), arrive=2.0), Line((10.0, 5.0)),
                              Line((10.0, 10.0), arrive=5.0)])
     assert path.subtasks == ((10.0, 2.0), (20.0, 5.0))
 
 
 def test_nominal_motion_and_presence():
-    path = Path((0.0, 0.0), [Line((20.0, 0.0))])
+    path = Route((0.0, 0.0), [Line((20.0, 0.0))])
     m = NominalMotion(path, 1.0, "m", speed=4.0, t_start=2.0)
     assert (m.t_start, m.t_end, m.v_bound) == (2.0, 7.0, 4.0)
     np.testing.assert_allclose(m.s([0.0, 2.0, 3.5, 7.0, 9.0]), [0, 0, 6, 20, 20])
@@ -101,7 +101,7 @@ def test_nominal_motion_and_presence():
 
 
 def test_piecewise_motion_closed_form():
-    path = Path((0.0, 0.0), [Line((100.0, 0.0))])
+    path = Route((0.0, 0.0), [Line((100.0, 0.0))])
     # accelerate 2 from v=1 for 2 s, then cruise at 5 for 3 s, then brake -5 for 1 s
     t, s = [1.0, 3.0, 6.0, 7.0], [0.0, 6.0, 21.0, 23.5]
     v, a = [1.0, 5.0, 5.0, 0.0], [2.0, 0.0, -5.0, 0.0]
@@ -115,7 +115,7 @@ def test_piecewise_motion_closed_form():
 
 
 def test_v_bound_counts_end_of_interval_speed():
-    path = Path((0.0, 0.0), [Line((100.0, 0.0))])
+    path = Route((0.0, 0.0), [Line((100.0, 0.0))])
     m = PiecewiseMotion(path, 1.0, "p", [0.0, 2.0], [0.0, 14.0], [3.0, 3.0], [4.0, 0.0])
     assert m.v_bound == 11.0  # 3 + 4 * 2, reached inside the first interval's end
 

@@ -7,18 +7,18 @@ import sys
 import numpy as np
 import pytest
 
-from tigrid.geometry import path_of
-from tigrid.planfile import Plan, load_plan
-from tigrid.planner import plan
-from tigrid.scenario import load_scenario, parse_scenario
-from tigrid.stg import build_stg
-from tigrid.verify import encounter, object_motion, verify_plan
+from tigrid.check.verify import encounter, object_motion, verify_plan
+from tigrid.model.geometry import path_of
+from tigrid.model.plan import Plan, load_plan
+from tigrid.model.scenario import load_scenario, parse_scenario
+from tigrid.planning.planner import plan
+from tigrid.planning.stg import build_stg
 
 
 def _limits_hold(scenario, result):
     for spec in scenario.controllable():
         obj = result.object(spec.name)
-        v, a = obj.samples["v"], obj.samples["a"][:-1]
+        v, a = obj.samples.v, obj.samples.a[:-1]
         assert v.max() <= spec.v_max * (1 + 1e-9)
         assert v.min() >= spec.v_min - 1e-9
         assert np.abs(a).max(initial=0.0) <= spec.a_max * (1 + 1e-9)
@@ -56,8 +56,8 @@ def test_relax_and_fmm_plans_agree(paper_plans, name):
     scenario, plans = paper_plans[name]
     for spec in scenario.controllable():
         a, b = (plans[s].object(spec.name).samples for s in ("relax", "fmm"))
-        assert a["t"].shape == b["t"].shape
-        assert np.max(np.abs(a["s"] - b["s"])) <= 1e-6 * path_of(spec).length
+        assert a.t.shape == b.t.shape
+        assert np.max(np.abs(a.s - b.s)) <= 1e-6 * path_of(spec).length
 
 
 def test_example2_object2_avoids_object1_as_planned(paper_plans):
@@ -81,7 +81,7 @@ def test_example2_object2_avoids_object1_as_planned(paper_plans):
 
 def _nominal_samples(scenario, name, result):
     spec = scenario.object(name)
-    t = result.object(name).samples["t"]
+    t = result.object(name).samples.t
     s = np.clip(spec.speed * (t - spec.start_time), 0, path_of(spec).length)
     xy = path_of(spec).position(s)
     return {"t": t.tolist(), "s": s.tolist(), "v": [spec.speed] * t.size, "a": [0.0] * t.size,
@@ -105,11 +105,11 @@ def test_free_nominal_line_is_kept_exactly():
     scenario = _free_crossing()
     obj = plan(scenario).object("robot")
     assert obj.status == "unchanged"
-    t = obj.samples["t"]
+    t = obj.samples.t
     assert t[0] == 0.0 and t[-1] == pytest.approx(10.0)
     np.testing.assert_allclose(np.diff(t[:-1]), 0.01)
-    np.testing.assert_allclose(obj.samples["s"], 5.0 * t, atol=1e-9)
-    assert np.all(obj.samples["v"] == 5.0) and np.all(obj.samples["a"] == 0.0)
+    np.testing.assert_allclose(obj.samples.s, 5.0 * t, atol=1e-9)
+    assert np.all(obj.samples.v == 5.0) and np.all(obj.samples.a == 0.0)
     assert obj.legs == []
 
 
@@ -127,7 +127,7 @@ def test_infeasible_start_reports_the_blocker(scenarios_dir):
     assert obj.status == "infeasible"
     assert "parked" in obj.reason and "start" in obj.reason
     # An infeasible object keeps its nominal motion in the plan.
-    assert np.all(obj.samples["v"] == obj.samples["v"][0])
+    assert np.all(obj.samples.v == obj.samples.v[0])
 
 
 @pytest.mark.parametrize("name", ["shallow_crossing", "composite_path", "overtake", "crowded"])
@@ -151,7 +151,7 @@ def test_subtasks_are_planned_leg_by_leg(scenarios_dir):
     second = obj.legs[1]
     assert second.stg.s[0] >= s_mid - 1e-9
     # The second leg starts on a control-cycle boundary at the first one's end state.
-    t_mid = float(np.interp(s_mid, obj.samples["s"], obj.samples["t"]))
+    t_mid = float(np.interp(s_mid, obj.samples.s, obj.samples.t))
     assert abs(t_mid - arrive_mid) < 1.0
     assert second.stg.t[0] - t_mid < scenario.planning.control_cycle + 1e-9
 
@@ -187,8 +187,8 @@ def test_cli_plan_writes_the_plan_and_verify_accepts_it(scenarios_dir, tmp_path)
     scenario = load_scenario(scenarios_dir / "paper_example2.toml")
     here = plan(scenario)
     for name in ("object1", "object2"):
-        np.testing.assert_allclose(loaded.object(name).samples["s"],
-                                   here.object(name).samples["s"], rtol=0, atol=1e-6 * 200)
+        np.testing.assert_allclose(loaded.object(name).samples.s,
+                                   here.object(name).samples.s, rtol=0, atol=1e-6 * 200)
     done = _run("verify", scenarios_dir / "paper_example2.toml", out)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "safe" in done.stdout
@@ -233,13 +233,13 @@ def test_cli_verify_rejects_a_broken_plan_file(scenarios_dir, tmp_path):
 
 
 def test_speed_deviation_integrates_piecewise_linear_speed():
-    from tigrid.planfile import ObjectPlan
+    from tigrid.model.plan import ObjectPlan, Samples, Status
 
     t = np.array([0.0, 1.0, 2.0, 2.5])
     v = np.array([10.0, 12.0, 8.0, 8.0])
-    samples = {"t": t, "v": v, "s": np.zeros(4), "a": np.append(np.diff(v) / np.diff(t), 0),
-               "x": np.zeros(4), "y": np.zeros(4)}
-    obj = ObjectPlan("r", True, 1, "planned", None, 2.0, 2.5, 1.0, samples)
+    samples = Samples(t=t, v=v, s=np.zeros(4), a=np.append(np.diff(v) / np.diff(t), 0),
+                      x=np.zeros(4), y=np.zeros(4))
+    obj = ObjectPlan("r", True, 1, Status.PLANNED, None, 2.0, 2.5, 1.0, samples)
     dense = np.linspace(0, 2.5, 200001)
     expected = np.trapezoid(np.abs(np.interp(dense, t, v) - 10.0), dense)
     assert obj.speed_deviation == pytest.approx(expected, rel=1e-6)
@@ -285,7 +285,7 @@ def test_a_last_subtask_shorter_than_a_cycle(tail):
     result = plan(scenario)
     assert result.object("robot").status == "planned", result.object("robot").reason
     assert verify_plan(scenario, result) == []
-    assert result.object("robot").samples["s"][-1] == pytest.approx(50.0 + tail)
+    assert result.object("robot").samples.s[-1] == pytest.approx(50.0 + tail)
 
 
 @pytest.mark.parametrize("gap", [0.0, 1e-3])
@@ -325,7 +325,7 @@ def test_stay_arrives_only_where_the_goal_stays_free():
 
 
 def test_crossing_time_does_not_cancel_for_tiny_accelerations():
-    from tigrid.profile import _crossing
+    from tigrid.planning.profile import _crossing
 
     for a in (0.0, 1e-14, 1e-12, -1e-12, 2.0, -2.0):
         tau = _crossing(0.5, 10.0, a, 0.1)

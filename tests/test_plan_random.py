@@ -7,10 +7,10 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tigrid.geometry import path_of
-from tigrid.planner import plan
-from tigrid.scenario import parse_scenario
-from tigrid.verify import verify_plan
+from tigrid.check.verify import verify_plan
+from tigrid.model.geometry import path_of
+from tigrid.model.scenario import parse_scenario
+from tigrid.planning.planner import plan
 
 coord = st.floats(0.0, 200.0)
 

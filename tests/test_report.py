@@ -15,8 +15,8 @@ import pytest
 from htmlpage import ids_in, parse_html, records, svg_of
 
 import tigrid
+from tigrid.check.conflicts import nominal_conflicts
 from tigrid.cli import main
-from tigrid.conflicts import nominal_conflicts
 from tigrid.report import build_report, compare_plans
 from tigrid.report.timeline import N_FRAMES
 
@@ -144,7 +144,7 @@ def test_timeline_moves_every_object_and_marker(paper_report):
         assert np.ptp(entry["x"]) + np.ptp(entry["y"]) > 0, f"{entry['name']} never moves"
         # s runs along the plan's samples
         obj = plan.object(entry["name"])
-        assert max(entry["s"]) == pytest.approx(obj.samples["s"][-1], abs=1e-3)
+        assert max(entry["s"]) == pytest.approx(obj.samples.s[-1], abs=1e-3)
     markers = {c.get("id") for c in page.find_all("circle", cls="stg-marker")}
     assert {m["id"] for m in data["markers"]} == markers
     assert len(markers) == len(page.find_all("div", cls="stg"))
@@ -163,7 +163,7 @@ def test_summary_table(paper_report):
         assert _number(row["delay [s]"]) == pytest.approx(obj.arrival - obj.desired_arrival,
                                                           rel=1e-3, abs=1e-4)
         assert _number(row["max |a|"]) == pytest.approx(
-            np.abs(obj.samples["a"][:-1]).max() if obj.samples["a"].size > 1 else 0.0,
+            np.abs(obj.samples.a[:-1]).max() if obj.samples.a.size > 1 else 0.0,
             rel=1e-3, abs=1e-9)
         if obj.controllable:
             assert _number(row["min clearance"]) == pytest.approx(obj.min_clearance, rel=1e-3)

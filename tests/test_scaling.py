@@ -17,7 +17,7 @@ import pytest
 from htmlpage import parse_html, svg_of
 
 from tigrid.cli import main
-from tigrid.scaling import RUN_COLUMNS, _Progress, build_grid, run_study
+from tigrid.study.scaling import RUN_COLUMNS, _Progress, build_grid, run_study
 
 SIZES, THREADS, SOLVERS, REPEATS = (48, 64), (1, 2), ("relax", "fmm", "skfmm"), 2
 README = Path(__file__).resolve().parents[1] / "README.md"

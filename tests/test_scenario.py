@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tigrid.errors import ScenarioError
-from tigrid.scenario import (
+from tigrid.model.scenario import (
     AfterGoal,
     Arc,
     Line,

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from tigrid.errors import ScenarioError
-from tigrid.geometry import NominalMotion, Path, PiecewiseMotion, nominal_motion
-from tigrid.scenario import AfterGoal, Arc, Line, Regions, load_scenario
-from tigrid.stg import build_stg, default_ds, default_horizon, object_stg
+from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route, nominal_motion
+from tigrid.model.scenario import AfterGoal, Arc, Line, Regions, load_scenario
+from tigrid.planning.stg import build_stg, default_ds, default_horizon, object_stg
 
 
 def colliding(path, radius, obstacles, s, t):
@@ -31,13 +31,13 @@ def cell_samples(stg, n=5):
 
 
 def line(a, b):
-    return Path(a, [Line(b)])
+    return Route(a, [Line(b)])
 
 
 @pytest.fixture(scope="module")
 def mixed():
     """A curved dominant path and obstacles that appear, vanish, park and decelerate on it."""
-    path = Path((0.0, 0.0), [Line((40.0, 0.0)), Arc((40.0, 20.0), 180.0)])
+    path = Route((0.0, 0.0), [Line((40.0, 0.0)), Arc((40.0, 20.0), 180.0)])
     decel = line((75.0, 20.0), (45.0, 20.0))
     obstacles = [
         NominalMotion(line((20.0, -15.0), (20.0, 15.0)), 3.0, "crossing", 6.0, 1.0),
@@ -175,7 +175,7 @@ def test_paper_rectangle_obtuse_angle():
     path = line((0.0, 0.0), (100.0, 0.0))
     e = np.array([math.cos(math.radians(120)), math.sin(math.radians(120))])
     j_start = np.array([50.0, 0.0]) - 40 * e
-    j = NominalMotion(Path(tuple(j_start), [Line(tuple(j_start + 120 * e))]), 2.0, "j", 8.0,
+    j = NominalMotion(Route(tuple(j_start), [Line(tuple(j_start + 120 * e))]), 2.0, "j", 8.0,
                       1.5)
     stg = build_stg(path, 3.0, 5.0, 0.0, 10.0, [j], t0=0.0, horizon=20.0, ds=0.2,
                     regions=Regions.PAPER)
@@ -199,7 +199,7 @@ def test_paper_no_crossing_and_parallel_fallback():
 
 
 def test_paper_curved_path_is_an_error():
-    arc = Path((0.0, 0.0), [Arc((10.0, 0.0), 90.0)])
+    arc = Route((0.0, 0.0), [Arc((10.0, 0.0), 90.0)])
     obstacle = NominalMotion(line((0.0, 5.0), (20.0, 5.0)), 1.0, "o", 1.0, 0.0)
     kw = dict(t0=0.0, horizon=5.0, ds=0.5, regions=Regions.PAPER)
     with pytest.raises(ScenarioError, match="dominant object's path is curved"):
@@ -247,4 +247,4 @@ def test_bundled_scenarios_build(scenarios_dir):
         sc = load_scenario(f)
         for obj in sc.controllable():
             stg = object_stg(sc, obj.name)
-            assert stg.s[-1] == pytest.approx(Path(obj.start, obj.path).length)
+            assert stg.s[-1] == pytest.approx(Route(obj.start, obj.path).length)

@@ -15,12 +15,13 @@ import sys
 
 import pandas as pd
 
-from tigrid import __version__
-from tigrid.conflicts import Conflict, nominal_conflicts
+from tigrid._version import __version__
+from tigrid.check.conflicts import Conflict, nominal_conflicts
 from tigrid.errors import PlanFileError, ScenarioError
 from tigrid.files import check_writable
-from tigrid.geometry import desired_arrival, path_of
-from tigrid.scenario import Objective, Regions, Scenario, Solver, load_scenario
+from tigrid.model.geometry import desired_arrival, path_of
+from tigrid.model.plan import Status
+from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
 
 EXIT_VIOLATION = 1
 EXIT_BAD_INPUT = 2
@@ -133,7 +134,7 @@ def _positive_int(text: str) -> int:
 
 
 def _solver_list(text: str) -> list[str]:
-    from tigrid.scaling import SOLVERS
+    from tigrid.study.scaling import SOLVERS
 
     values = [part.strip() for part in text.split(",") if part.strip()]
     unknown = [v for v in values if v not in SOLVERS]
@@ -169,7 +170,7 @@ def _configure_runtime(arch: str | None, threads: int | None) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from tigrid.planner import plan
+    from tigrid.planning.planner import plan
 
     scenario = load_scenario(args.scenario)
     _configure_runtime(args.arch, args.threads)
@@ -196,7 +197,7 @@ def plan_table(result) -> pd.DataFrame:
     for obj in result.objects:
         rows.append({
             "object": obj.name,
-            "status": obj.status,
+            "status": obj.status.value,
             "desired_s": f"{obj.desired_arrival:.2f}",
             "arrival_s": f"{obj.arrival:.2f}",
             "delay_s": f"{obj.delay:+.2f}",
@@ -209,14 +210,14 @@ def plan_table(result) -> pd.DataFrame:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from tigrid.verify import verify_plan
+    from tigrid.check.verify import verify_plan
 
     scenario = load_scenario(args.scenario)
     plan = _load_plan_for(args.plan, scenario)
     violations = verify_plan(scenario, plan)
     for violation in violations:
         print(f"violation: {violation}")
-    checked = sum(obj.status in ("planned", "unchanged") for obj in plan.objects)
+    checked = sum(obj.status in (Status.PLANNED, Status.UNCHANGED) for obj in plan.objects)
     if violations:
         print(f"{args.plan}: {len(violations)} violation(s)")
         return EXIT_VIOLATION
@@ -226,7 +227,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _load_plan_for(path: str, scenario: Scenario):
     """Read a plan file, refusing one made for another scenario."""
-    from tigrid.planfile import load_plan
+    from tigrid.model.plan import load_plan
 
     plan = load_plan(path)
     if plan.scenario != scenario.name:
@@ -236,7 +237,7 @@ def _load_plan_for(path: str, scenario: Scenario):
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from tigrid.planner import plan
+    from tigrid.planning.planner import plan
     from tigrid.report import build_report
 
     scenario = load_scenario(args.scenario)
@@ -258,7 +259,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_scale(args: argparse.Namespace) -> int:
-    from tigrid.scaling import run_study
+    from tigrid.study.scaling import run_study
 
     try:
         paths = run_study(args.sizes, args.threads, args.solvers, args.grid, args.repeats,
@@ -276,7 +277,8 @@ def _cmd_scale(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from tigrid import bench, runtime
+    from tigrid import runtime
+    from tigrid.study import bench
 
     if args.arch:
         _configure_runtime(args.arch, None)

@@ -19,7 +19,7 @@ import re
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from pathlib import Path as FilePath
+from pathlib import Path
 from typing import Any
 
 import jinja2
@@ -27,15 +27,15 @@ import numpy as np
 import pandas as pd
 from markupsafe import Markup
 
-from tigrid.conflicts import nominal_conflicts
+from tigrid.check.conflicts import nominal_conflicts
+from tigrid.check.verify import object_motion, verify_plan
 from tigrid.errors import PlanFileError
 from tigrid.files import write_atomic
-from tigrid.geometry import path_of
-from tigrid.planfile import Plan
+from tigrid.model.geometry import path_of
+from tigrid.model.plan import Plan, Status
+from tigrid.model.scenario import Regions, Scenario
 from tigrid.report import figures
 from tigrid.report.timeline import Actor, ConflictMark, frame_times, timeline_data, workspace_svg
-from tigrid.scenario import Regions, Scenario
-from tigrid.verify import object_motion, verify_plan
 
 __all__ = ["build_report", "collect", "compare_plans", "environment", "render"]
 
@@ -45,7 +45,7 @@ _PLAN_SETTINGS = ("solver", "objective", "regions", "ds")
 
 
 def build_report(scenario: Scenario, plan: Plan, out_dir: str | os.PathLike, *,
-                 reference: Plan | None = None, plan_file: str | None = None) -> FilePath:
+                 reference: Plan | None = None, plan_file: str | None = None) -> Path:
     """Write ``out_dir/index.html`` for ``plan`` of ``scenario`` and return its path.
 
     Parameters
@@ -61,7 +61,7 @@ def build_report(scenario: Scenario, plan: Plan, out_dir: str | os.PathLike, *,
         Where ``plan`` was read from, shown on the page.
     """
     context = collect(scenario, plan, reference=reference, plan_file=plan_file)
-    out = FilePath(out_dir)
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     target = out / "index.html"
     write_atomic(target, render(context))
@@ -89,7 +89,7 @@ def collect(scenario: Scenario, plan: Plan, *, reference: Plan | None = None,
     _check_objects(scenario, plan, plan_file)
     # A fresh plan keeps legs for every planned object; a plan read from a file has none.
     from_file = plan_file is not None or reference is not None or any(
-        obj.status == "planned" and not obj.legs for obj in plan.objects)
+        obj.status is Status.PLANNED and not obj.legs for obj in plan.objects)
     if from_file and reference is None:
         reference = _replan(scenario, plan)
     background = reference if from_file else plan
@@ -208,11 +208,11 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
     out = {}
     for spec in scenario.objects:
         obj, ref = shown.object(spec.name), reference.object(spec.name)
-        t = np.union1d(obj.samples["t"], ref.samples["t"])
+        t = np.union1d(obj.samples.t, ref.samples.t)
         s_a = object_motion(spec, obj.samples, after_goal).s(t)
         s_b = object_motion(spec, ref.samples, after_goal).s(t)
         max_ds = float(np.max(np.abs(s_a - s_b)))
-        scale = max(float(np.max(np.abs(ref.samples["s"]))), 1.0)
+        scale = max(float(np.max(np.abs(ref.samples.s))), 1.0)
         d_arrival = obj.arrival - ref.arrival
         what = []
         if obj.status != ref.status:
@@ -221,9 +221,9 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
             what.append(f"s differs by up to {max_ds:.4g}")
         if abs(d_arrival) > _SAME_RTOL * max(abs(ref.arrival), 1.0):
             what.append(f"arrival {d_arrival:+.4g} s")
-        v_diff = float(np.max(np.abs(np.interp(t, obj.samples["t"], obj.samples["v"])
-                                     - np.interp(t, ref.samples["t"], ref.samples["v"]))))
-        if v_diff > _SAME_RTOL * max(float(np.max(np.abs(ref.samples["v"]))), 1.0):
+        v_diff = float(np.max(np.abs(np.interp(t, obj.samples.t, obj.samples.v)
+                                     - np.interp(t, ref.samples.t, ref.samples.v))))
+        if v_diff > _SAME_RTOL * max(float(np.max(np.abs(ref.samples.v))), 1.0):
             what.append(f"v differs by up to {v_diff:.4g}")
         out[obj.name] = {"object": obj.name, "changed": bool(what), "what": "; ".join(what),
                          "max_ds": max_ds, "d_arrival": d_arrival, "max_dv": v_diff}
@@ -245,14 +245,14 @@ def _path_points(spec) -> np.ndarray:
 def _stg_views(scenario: Scenario, plan: Plan, spec, shown, legs, ref_obj,
                colour: str) -> list[figures.StgView]:
     """One view per leg; an object without legs gets its whole-path STG."""
-    planned = (shown.samples["t"], shown.samples["s"])
+    planned = (shown.samples.t, shown.samples.s)
     reference = None
     if ref_obj is not None:
-        reference = (ref_obj.samples["t"], ref_obj.samples["s"])
+        reference = (ref_obj.samples.t, ref_obj.samples.s)
     path = path_of(spec)
     subtasks = dict(path.subtasks)
     label = "speed path from the plan file" if ref_obj is not None else "planned speed path"
-    if shown.status == "infeasible":
+    if shown.status is Status.INFEASIBLE:
         label = "nominal motion, kept (infeasible)"
     entries = [(leg.stg, leg.T, leg.speed_path, leg.solver) for leg in legs]
     if not entries:
@@ -265,12 +265,12 @@ def _stg_views(scenario: Scenario, plan: Plan, spec, shown, legs, ref_obj,
         if arrive is None:
             arrive = shown.desired_arrival if n == len(entries) - 1 else float(stg.t[0])
         last = n == len(entries) - 1
-        reason = shown.reason if (shown.status == "infeasible" and last) else None
+        reason = shown.reason if (shown.status is Status.INFEASIBLE and last) else None
         title = f"{spec.name}: STG" + (f", leg {n + 1} of {len(entries)}" if len(entries) > 1
                                        else "")
         if solver:
             title += f" (T by {solver})"
-        elif shown.status == "unchanged":
+        elif shown.status is Status.UNCHANGED:
             title += " (nominal speed is safe: kept, no front solved)"
         views.append(figures.StgView(
             title=title, stg=stg, T=T, traced=traced, planned=planned,
@@ -285,7 +285,7 @@ def _stg_views(scenario: Scenario, plan: Plan, spec, shown, legs, ref_obj,
 def _stg_without_leg(scenario: Scenario, spec, plan: Plan):
     """The whole-path STG of ``spec`` among the plan's motions of what it must avoid, at
     the planner's default resolution and horizon."""
-    from tigrid.stg import build_stg, default_ds, default_horizon
+    from tigrid.planning.stg import build_stg, default_ds, default_horizon
 
     after_goal = scenario.planning.after_goal
     obstacles = [object_motion(o, plan.object(o.name).samples, after_goal)
@@ -326,11 +326,11 @@ def summary_table(scenario: Scenario, plan: Plan, changes: dict[str, dict]) -> p
     rows = []
     for spec in scenario.objects:
         obj = plan.object(spec.name)
-        a = np.asarray(obj.samples["a"], float)
+        a = np.asarray(obj.samples.a, float)
         row = {
             "object": spec.name,
             "priority": spec.priority if spec.controllable else "-",
-            "status": obj.status,
+            "status": obj.status.value,
             "desired arrival [s]": obj.desired_arrival,
             "arrival [s]": obj.arrival,
             "delay [s]": obj.arrival - obj.desired_arrival,
@@ -377,7 +377,7 @@ def solver_agreement(plan: Plan) -> dict:
     call (field allocation for the shape, kernel compilation) and the timed second one are
     reported apart.
     """
-    from tigrid.eikonal import solve
+    from tigrid.planning.eikonal import solve
 
     rows = []
     for obj in plan.objects:

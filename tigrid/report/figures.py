@@ -21,7 +21,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from tigrid.stg import STG
+from tigrid.model.plan import Samples
+from tigrid.planning.stg import STG
 
 # A fixed salt and no date make the SVG text depend on the data alone.
 _RC = {"svg.hashsalt": "tigrid", "svg.fonttype": "path", "font.size": 9}
@@ -204,15 +205,15 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
     return to_data_uri(fig), amap
 
 
-def motion_figure(samples: dict, v0: float, v_min: float | None, v_max: float | None,
+def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float | None,
                   a_max: float | None, reference: dict | None = None) -> str:
     """Speed and acceleration over time against the nominal speed and the limits."""
     fig = new_figure(7.0, 4.4)
     ax_v, ax_a = fig.subplots(2, 1, sharex=True)
-    t = np.asarray(samples["t"], float)
-    ax_v.plot(t, samples["v"], color="tab:red", lw=1.5, label="planned v", gid="motion-v")
+    t = np.asarray(samples.t, float)
+    ax_v.plot(t, samples.v, color="tab:red", lw=1.5, label="planned v", gid="motion-v")
     if reference is not None:
-        ax_v.plot(reference["t"], reference["v"], color="k", lw=1.0, ls="-.",
+        ax_v.plot(reference.t, reference.v, color="k", lw=1.0, ls="-.",
                   label="fresh plan v")
     ax_v.axhline(v0, color="k", ls=":", lw=1, label="nominal speed", gid="motion-v0")
     if v_max is not None:
@@ -224,7 +225,7 @@ def motion_figure(samples: dict, v0: float, v_min: float | None, v_max: float | 
     ax_v.set_ylabel("v")
     ax_v.legend(fontsize=6.5, loc="best")
     if len(t):
-        ax_a.step(t, samples["a"], where="post", color="tab:orange", lw=1.2, label="planned a",
+        ax_a.step(t, samples.a, where="post", color="tab:orange", lw=1.2, label="planned a",
                   gid="motion-a")
     if a_max is not None:
         ax_a.axhline(a_max, color="tab:green", ls="--", lw=0.8, label="+-a_max",

@@ -12,7 +12,7 @@ from html import escape
 
 import numpy as np
 
-from tigrid.geometry import Motion
+from tigrid.model.geometry import Motion
 
 N_FRAMES = 400
 

@@ -10,12 +10,12 @@ import math
 
 import numpy as np
 
-from tigrid.scenario import AfterGoal, Arc, ObjectSpec, Point, Segment
+from tigrid.model.scenario import AfterGoal, Arc, ObjectSpec, Point, Segment
 
 ArrayLike = float | np.ndarray
 
 
-class Path:
+class Route:
     """A chain of :class:`Line` / :class:`Arc` segments from ``start``, by arc length s.
 
     Parameters
@@ -95,9 +95,9 @@ class Path:
         return bool(np.allclose(self._dir, self._dir[0], atol=1e-9))
 
 
-def path_of(obj: ObjectSpec) -> Path:
+def path_of(obj: ObjectSpec) -> Route:
     """The path of a scenario object."""
-    return Path(obj.start, obj.path)
+    return Route(obj.start, obj.path)
 
 
 def desired_arrival(obj: ObjectSpec) -> float:
@@ -119,7 +119,7 @@ class Motion:
         Upper bound of |ds/dt| over the whole motion (used for conservative STG cells).
     """
 
-    path: Path
+    path: Route
     radius: float
     name: str
     t_start: float
@@ -150,7 +150,7 @@ class Motion:
 class NominalMotion(Motion):
     """Constant speed from t_start until the end of the path: s = clip((t - t0) v, 0, L)."""
 
-    def __init__(self, path: Path, radius: float, name: str, speed: float, t_start: float,
+    def __init__(self, path: Route, radius: float, name: str, speed: float, t_start: float,
                  after_goal: AfterGoal = AfterGoal.VANISH):
         self.path, self.radius, self.name = path, float(radius), name
         self.speed = float(speed)
@@ -171,7 +171,7 @@ class PiecewiseMotion(Motion):
     Before ``t[0]`` s stays at ``s[0]``, after ``t[-1]`` at ``s[-1]``.
     """
 
-    def __init__(self, path: Path, radius: float, name: str, t, s, v, a,
+    def __init__(self, path: Route, radius: float, name: str, t, s, v, a,
                  after_goal: AfterGoal = AfterGoal.VANISH):
         self.path, self.radius, self.name = path, float(radius), name
         self.t, self.s_knots, self.v, self.a = (np.asarray(x, dtype=float) for x in (t, s, v, a))

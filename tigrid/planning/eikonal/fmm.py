@@ -10,7 +10,7 @@ binary min-heap keyed by T, with each cell's heap position stored for decrease-k
 
 import taichi as ti
 
-from tigrid.eikonal._common import INF, GridSolver, Problem, godunov_update, root_constants
+from tigrid.planning.eikonal._common import INF, GridSolver, Problem, godunov_update, root_constants
 
 FAR_AWAY, NARROW_BAND, ALIVE = 0, 1, 2
 

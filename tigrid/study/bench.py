@@ -1,7 +1,7 @@
 """``tigrid bench eikonal``: the Eikonal solvers against each other and scikit-fmm.
 
 For each grid and size the parent builds the speed map once (saved to a temporary .npz),
-then runs every case in a fresh worker process (``python -m tigrid.bench --worker``),
+then runs every case in a fresh worker process (``python -m tigrid.study.bench --worker``),
 because Taichi fixes its thread count at ``ti.init``: relax at each ``--threads`` count,
 fmm, and scikit-fmm's ``travel_time(order=1)``. A worker times the first call apart
 (JIT compilation or a cache load, field allocation) and then reports the median of
@@ -10,7 +10,7 @@ ratios are skfmm's median over this solver's (``x_vs_skfmm``) and relax on 1 thr
 over relax on this many (``x_vs_1_thread``). Grids:
 
 * ``paper2``: the STG of object1 in ``scenarios/paper_example2.toml`` at N x N nodes
-  (:func:`tigrid.stg.object_stg`), speed = 1 - forbidden, source = the desired-arrival
+  (:func:`tigrid.planning.stg.object_stg`), speed = 1 - forbidden, source = the desired-arrival
   cell on the goal line (the nearest free one);
 * ``random``: N x N cells with 30 forbidden rectangles from a fixed seed (the same
   picture at every N), source in the middle of the last row.
@@ -51,7 +51,7 @@ COLUMNS = ("grid", "N", "cells", "solver", "threads", "median_ms", "min_ms", "ns
 def _repo_path(path: str) -> Path:
     p = Path(path)
     if not p.exists():
-        beside = Path(__file__).resolve().parents[1] / path
+        beside = Path(__file__).resolve().parents[2] / path
         if beside.exists():
             return beside
     return p
@@ -79,9 +79,9 @@ def _nearest_free(row: np.ndarray, wanted: int) -> int:
 def build_grid(grid: str, size: int):
     """``(speed, source, spacing)`` of a benchmark grid."""
     if grid == "paper2":
-        from tigrid.geometry import desired_arrival, path_of
-        from tigrid.scenario import load_scenario
-        from tigrid.stg import object_stg
+        from tigrid.model.geometry import desired_arrival, path_of
+        from tigrid.model.scenario import load_scenario
+        from tigrid.planning.stg import object_stg
 
         scenario = load_scenario(_repo_path(PAPER2))
         obj = scenario.object("object1")
@@ -123,7 +123,7 @@ def run_worker(job: dict) -> dict:
         run = _skfmm(speed, source, spacing)
     else:
         from tigrid import runtime
-        from tigrid.eikonal import solve
+        from tigrid.planning.eikonal import solve
 
         runtime.ensure_init()
         backend = runtime.settings()["backend"]
@@ -149,9 +149,9 @@ def _run_case(job: dict, threads: int | None) -> dict:
     env = dict(os.environ)
     if threads is not None:
         env["TIGRID_THREADS"] = str(threads)
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    proc = subprocess.run([sys.executable, "-m", "tigrid.bench", "--worker", json.dumps(job)],
+    proc = subprocess.run([sys.executable, "-m", "tigrid.study.bench", "--worker", json.dumps(job)],
                           env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         tail = " ".join(proc.stderr.strip().splitlines()[-3:])
@@ -246,12 +246,12 @@ def machine_line(when: str = "start") -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tigrid.bench`` (the worker entry point; the CLI is ``tigrid bench``)."""
+    """``python -m tigrid.study.bench`` (the worker entry point; the CLI is ``tigrid bench``)."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) == 2 and argv[0] == "--worker":
         print(json.dumps(run_worker(json.loads(argv[1]))))
         return 0
-    parser = argparse.ArgumentParser(prog="python -m tigrid.bench")
+    parser = argparse.ArgumentParser(prog="python -m tigrid.study.bench")
     parser.add_argument("--worker")
     parser.print_usage(sys.stderr)
     return 2

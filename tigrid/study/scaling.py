@@ -2,14 +2,14 @@
 grid grows.
 
 Every (size, solver, threads) case runs in a fresh worker process
-(``python -m tigrid.scaling --worker CASE``) with ``TIGRID_THREADS`` set, because Taichi
+(``python -m tigrid.study.scaling --worker CASE``) with ``TIGRID_THREADS`` set, because Taichi
 fixes its thread count at ``ti.init``. A worker builds the grid, initialises Taichi,
 solves once to warm up (JIT compilation, caches) and then times ``repeats`` solves; each
 timed solve is one row of ``runs.csv``. The parent writes ``runs.csv``, ``summary.csv``
 (medians, spread, speed-ups, parallel efficiency), ``fit.csv`` (the fitted exponent of time
 against cells) and ``index.html`` (log-log plots and the machine it ran on).
 
-The grids are those of ``tigrid bench eikonal`` (:func:`tigrid.bench.build_grid`):
+The grids are those of ``tigrid bench eikonal`` (:func:`tigrid.study.bench.build_grid`):
 ``paper2`` is the STG of object1 in paper example 2 at ``size x size`` nodes with the
 source on its desired-arrival cell, ``random`` a ``size x size`` grid with 30 forbidden
 rectangles from a fixed seed and the source in the middle of the last row.
@@ -25,12 +25,12 @@ import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from tigrid.bench import GRIDS, build_grid
+from tigrid.study.bench import GRIDS, build_grid
 
 SOLVERS = ("relax", "fmm", "skfmm")
 DEFAULT_SIZES = (256, 512, 1024)
@@ -64,7 +64,7 @@ def run_worker(case: Case) -> list[dict]:
 
     if case.solver == "skfmm":
         # The same scikit-fmm set-up as `tigrid bench eikonal`.
-        from tigrid.bench import _skfmm
+        from tigrid.study.bench import _skfmm
 
         init_s, backend = 0.0, "scikit-fmm"
         travel_time = _skfmm(speed, source, spacing)
@@ -73,7 +73,7 @@ def run_worker(case: Case) -> list[dict]:
             return travel_time()[0], {"iterations": None}
     else:
         from tigrid import runtime
-        from tigrid.eikonal import solve as eikonal_solve
+        from tigrid.planning.eikonal import solve as eikonal_solve
 
         t0 = time.perf_counter()
         runtime.ensure_init()
@@ -117,9 +117,9 @@ def run_case(case: Case, timeout: float | None = None) -> list[dict]:
     """Run ``case`` in a fresh worker process with ``TIGRID_THREADS`` set."""
     env = dict(os.environ, TIGRID_THREADS=str(case.threads))
     # The worker imports this very package, also when it is not installed.
-    root = str(FilePath(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    proc = subprocess.run([sys.executable, "-m", "tigrid.scaling", "--worker",
+    proc = subprocess.run([sys.executable, "-m", "tigrid.study.scaling", "--worker",
                            json.dumps(asdict(case))], env=env, capture_output=True, text=True,
                           timeout=timeout)
     if proc.returncode != 0:
@@ -132,7 +132,7 @@ def run_case(case: Case, timeout: float | None = None) -> list[dict]:
 def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
               grid: str = "paper2", repeats: int = 3,
               out_dir: str | os.PathLike = "reports/scaling", *,
-              progress: bool = True) -> dict[str, FilePath]:
+              progress: bool = True) -> dict[str, Path]:
     """Time every (size, solver, threads) case and write the CSVs and the HTML page.
 
     Returns the paths written, keyed ``runs``, ``summary``, ``fit``, ``html``.
@@ -152,7 +152,7 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     runs = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
     summary = summarize(runs)
     fit = fit_exponents(runs)
-    out = FilePath(out_dir)
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"runs": out / "runs.csv", "summary": out / "summary.csv", "fit": out / "fit.csv",
              "html": out / "index.html"}
@@ -236,7 +236,8 @@ def machine_info() -> dict[str, str]:
     """CPU, cores, versions and load of the machine the study ran on."""
     from importlib import metadata
 
-    from tigrid import __version__, runtime
+    from tigrid import runtime
+    from tigrid._version import __version__
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -315,4 +316,5 @@ class _Progress:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--worker"]:
         raise SystemExit(_worker_main(sys.argv[2:]))
-    raise SystemExit("usage: python -m tigrid.scaling --worker CASE_JSON (use `tigrid scale`)")
+    raise SystemExit("usage: python -m tigrid.study.scaling --worker CASE_JSON "
+                     "(use `tigrid scale`)")

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
-from tigrid.planfile import Plan
-from tigrid.scenario import AfterGoal, ObjectSpec, Scenario
+from tigrid.model.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
+from tigrid.model.plan import Plan, Samples, Status
+from tigrid.model.scenario import AfterGoal, ObjectSpec, Scenario
 
 # Relative tolerances: floating-point noise, not slack in the model.
 _LIMIT_RTOL = 1e-9
@@ -135,23 +135,23 @@ def _polish(a: Motion, b: Motion, t: np.ndarray, d: np.ndarray,
     return float(d[k] - radius), float(t[k])
 
 
-def object_motion(obj: ObjectSpec, samples: dict[str, np.ndarray] | None,
+def object_motion(obj: ObjectSpec, samples: Samples | None,
                   after_goal: AfterGoal) -> Motion:
     """The motion of ``obj``: its plan ``samples`` if given, else its nominal motion."""
     if samples is None:
         return nominal_motion(obj, after_goal)
-    return PiecewiseMotion(path_of(obj), obj.radius, obj.name, samples["t"], samples["s"],
-                           samples["v"], samples["a"], after_goal)
+    return PiecewiseMotion(path_of(obj), obj.radius, obj.name, samples.t, samples.s,
+                           samples.v, samples.a, after_goal)
 
 
-def check_limits(obj: ObjectSpec, samples: dict[str, np.ndarray]) -> list[Violation]:
+def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
     """Check one controllable object's samples against its limits and its path.
 
     Starts at s = 0, t = start_time and nominal speed; reaches the path's end; s, v and a
     consistent with constant acceleration between samples; v within [v_min, v_max];
     |a| <= a_max; x, y on the path.
     """
-    t, s, v, a, x, y = (samples[key] for key in ("t", "s", "v", "a", "x", "y"))
+    t, s, v, a, x, y = samples.t, samples.s, samples.v, samples.a, samples.x, samples.y
     path = path_of(obj)
     found: list[Violation] = []
 
@@ -217,23 +217,23 @@ def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
                for spec in scenario.objects}
     for spec in scenario.controllable():
         entry = by_name[spec.name]
-        if entry.status == "infeasible":
+        if entry.status is Status.INFEASIBLE:
             continue
         first = entry.samples
-        if entry.status not in ("planned", "unchanged"):
-            found.append(Violation(spec.name, "status", first["t"][0], first["x"][0],
-                                   first["y"][0], f"a controllable object cannot be "
-                                                  f"{entry.status!r}"))
-        elif entry.status == "unchanged" and np.any(
-                np.abs(first["v"] - spec.speed) > _SAMPLE_RTOL * spec.speed):
-            found.append(Violation(spec.name, "status", first["t"][0], first["x"][0],
-                                   first["y"][0], "'unchanged' but not at constant nominal speed"))
+        if entry.status not in (Status.PLANNED, Status.UNCHANGED):
+            found.append(Violation(spec.name, "status", first.t[0], first.x[0],
+                                   first.y[0], f"a controllable object cannot be "
+                                                  f"{entry.status.value!r}"))
+        elif entry.status is Status.UNCHANGED and np.any(
+                np.abs(first.v - spec.speed) > _SAMPLE_RTOL * spec.speed):
+            found.append(Violation(spec.name, "status", first.t[0], first.x[0],
+                                   first.y[0], "'unchanged' but not at constant nominal speed"))
         others = [motions[other.name] for other in scenario.avoided_by(spec)]
         found += check_object(spec, entry.samples, motions[spec.name], others, step)[0]
     return found
 
 
-def check_object(obj: ObjectSpec, samples: dict[str, np.ndarray], motion: Motion,
+def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
                  others: list[Motion], step: float) -> tuple[list[Violation], float]:
     """One controllable object's violations (limits, then collisions) and min clearance.
 

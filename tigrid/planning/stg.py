@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from tigrid.errors import ScenarioError
-from tigrid.geometry import Motion, Path, desired_arrival, nominal_motion, path_of
-from tigrid.scenario import AfterGoal, Regions, Scenario
+from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
+from tigrid.model.scenario import AfterGoal, Regions, Scenario
 
 # Rounding slack when counting how many grid steps fit into a length or a horizon.
 _COUNT_TOL = 1e-9
@@ -83,7 +83,7 @@ class STG:
         return (int(k), int(m)) if k.ndim == 0 and m.ndim == 0 else (k, m)
 
 
-def build_stg(path: Path, radius: float, v0: float, v_min: float, v_max: float,
+def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
               obstacles: Sequence[Motion], *, s_range: tuple[float, float] | None = None,
               t0: float, horizon: float, ds: float, regions: Regions = Regions.EXACT) -> STG:
     """Build the STG of an object of ``radius`` moving along ``path`` among ``obstacles``.
@@ -132,7 +132,7 @@ def build_stg(path: Path, radius: float, v0: float, v_min: float, v_max: float,
                tuple(o.name for o in obstacles))
 
 
-def _exact_regions(path: Path, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
+def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
                    dt: float, obstacles: Sequence[Motion]):
     """Conservative forbidden cells and their owners (see build_stg), chunked over rows."""
     p_i = path.position(s)
@@ -170,7 +170,7 @@ def _present_in_span(obs: Motion, t: np.ndarray, dt: float) -> np.ndarray:
     return present
 
 
-def _paper_regions(path: Path, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
+def _paper_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
                    dt: float, obstacles: Sequence[Motion]):
     """Eqs. 1-3 rectangles (see build_stg); the first obstacle owns overlapping cells."""
     if not path.is_straight():
@@ -188,7 +188,7 @@ def _paper_regions(path: Path, radius: float, s: np.ndarray, t: np.ndarray, ds: 
     return owner >= 0, owner
 
 
-def _paper_rectangle(path: Path, radius: float, obs: Motion, s: np.ndarray, t: np.ndarray):
+def _paper_rectangle(path: Route, radius: float, obs: Motion, s: np.ndarray, t: np.ndarray):
     """Cells inside the Eqs. 1-3 rectangle of one obstacle; None for parallel paths."""
     e_i, e_j = _unit(path.heading(0.0)), _unit(obs.path.heading(0.0))
     cross = _cross(e_i, e_j)

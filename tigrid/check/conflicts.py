@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.geometry import Motion, nominal_motion
-from tigrid.scenario import AfterGoal, Point, Scenario
+from tigrid.model.geometry import Motion, nominal_motion
+from tigrid.model.scenario import AfterGoal, Point, Scenario
 
 _MAX_SAMPLES = 200_000
 _MIN_SAMPLES = 64

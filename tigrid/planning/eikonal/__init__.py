@@ -2,13 +2,13 @@
 
 Two solvers of the same discrete equations behind one function, :func:`solve`:
 
-* ``"relax"`` -- parallel tiled fast sweeping (:mod:`tigrid.eikonal.relax`), the
+* ``"relax"`` -- parallel tiled fast sweeping (:mod:`tigrid.planning.eikonal.relax`), the
   paper's "each mesh point as a small calculating device" (Sect. 6);
-* ``"fmm"`` -- serial fast marching (:mod:`tigrid.eikonal.fmm`, Sect. 4.1), the
+* ``"fmm"`` -- serial fast marching (:mod:`tigrid.planning.eikonal.fmm`, Sect. 4.1), the
   verifier and the serial baseline.
 
 Both share one validation / initialisation / finalisation path and one per-cell update
-(:mod:`tigrid.eikonal._common`), so they agree to rounding on every reachable cell.
+(:mod:`tigrid.planning.eikonal._common`), so they agree to rounding on every reachable cell.
 Taichi is imported and initialised on first use, not when this module is imported.
 """
 
@@ -25,7 +25,7 @@ _cache: dict = {}  # (solver, shape) -> solver instance: fields are allocated on
 
 
 def _solver_name(solver) -> str:
-    name = getattr(solver, "value", solver)  # accepts tigrid.scenario.Solver too
+    name = getattr(solver, "value", solver)  # accepts tigrid.model.scenario.Solver too
     if name not in SOLVERS:
         raise ValueError(f"solver must be one of {', '.join(map(repr, SOLVERS))}, got {solver!r}")
     return name
@@ -39,9 +39,9 @@ def _instance(name: str, shape: tuple[int, int]):
 
         runtime.ensure_init()
         if name == "relax":
-            from tigrid.eikonal.relax import RelaxSolver as cls
+            from tigrid.planning.eikonal.relax import RelaxSolver as cls
         else:
-            from tigrid.eikonal.fmm import FMMSolver as cls
+            from tigrid.planning.eikonal.fmm import FMMSolver as cls
         inst = _cache[key] = cls(shape)
     return inst
 
@@ -96,7 +96,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         Arrival time (in the units of spacing / speed); 0 on the sources, ``inf`` on
         forbidden cells and wherever the front never arrives.
     """
-    from tigrid.eikonal._common import check_target, prepare
+    from tigrid.planning.eikonal._common import check_target, prepare
 
     name = _solver_name(solver)
     problem = prepare(speed, source, spacing)

@@ -2,11 +2,12 @@
 
 Per object (Sects. 3-4 of the paper): its STG against everything it must avoid
 (uncontrolled objects at their nominal motion, higher priorities at their planned one),
-cone reachability (tigrid.reach), the Eikonal front from the goal (tigrid.eikonal), the
-backward trace (tigrid.trace), the acceleration-limited profile (tigrid.profile) and the
-continuous-time check against the exact geometry (tigrid.verify). A result that fails the
-check is never reported: the planner retries with more clearance, a gentler profile and a
-finer grid, and otherwise reports the object infeasible with the reason.
+cone reachability (``planning.reach``), the Eikonal front from the goal
+(``planning.eikonal``), the backward trace (``planning.trace``), the acceleration-limited
+profile (``planning.profile``) and the continuous-time check against the exact geometry
+(``check.verify``). A result that fails the check is never reported: the planner retries
+with more clearance, a gentler profile and a finer grid, and otherwise reports the object
+infeasible with the reason.
 """
 
 from __future__ import annotations
@@ -17,15 +18,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid import __version__, eikonal, reach, runtime
+from tigrid import runtime
+from tigrid._version import __version__
+from tigrid.check.verify import check_object, object_motion
 from tigrid.errors import ScenarioError
-from tigrid.geometry import Motion, Path, desired_arrival, path_of
-from tigrid.planfile import Leg, ObjectPlan, Plan
-from tigrid.profile import Limits, Profile, constant, join, samples, track
-from tigrid.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
-from tigrid.stg import STG, build_stg, default_ds, default_horizon
-from tigrid.trace import trace
-from tigrid.verify import check_object, object_motion
+from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
+from tigrid.model.plan import Leg, ObjectPlan, Plan, Samples, Status
+from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
+from tigrid.planning import eikonal, reach
+from tigrid.planning.profile import Limits, Profile, constant, join, samples, track
+from tigrid.planning.stg import STG, build_stg, default_ds, default_horizon
+from tigrid.planning.trace import trace
 
 # Retry schedule: (ds divisor, clearance in cells, preview divisor). The first attempt is
 # the paper's method as it stands; the later ones keep the speed path further from the
@@ -64,7 +67,7 @@ class Settings:
 class _Checked:
     """A profile's plan-file samples, its min clearance and what is wrong with it (or None)."""
 
-    samples: dict[str, np.ndarray]
+    samples: Samples
     clearance: float
     problem: str | None
 
@@ -124,7 +127,7 @@ def _motion_of(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan | None) -
 def _uncontrolled(scenario: Scenario, obj: ObjectSpec) -> ObjectPlan:
     path = path_of(obj)
     profile = constant(obj.start_time, 0.0, obj.speed, path.length, scenario.planning.control_cycle)
-    return ObjectPlan(obj.name, False, None, "uncontrolled", None, profile.arrival,
+    return ObjectPlan(obj.name, False, None, Status.UNCONTROLLED, None, profile.arrival,
                       profile.arrival, np.inf,
                       samples(profile, path, obj.start_time, scenario.planning.sample_dt))
 
@@ -136,7 +139,7 @@ class _ObjectPlanner:
                  settings: Settings, timings: dict[str, float]):
         self.scenario, self.obj, self.obstacles = scenario, obj, obstacles
         self.settings, self.timings = settings, timings
-        self.path: Path = path_of(obj)
+        self.path: Route = path_of(obj)
         self.limits = Limits(obj.v_min, obj.v_max, obj.a_max)
         self.desired = desired_arrival(obj)
         radii = [obj.radius] + [o.radius for o in obstacles]
@@ -154,7 +157,7 @@ class _ObjectPlanner:
                            self.settings.control_cycle)
         nominal_check = self._check(nominal) if self._keeps_nominal() else None
         if nominal_check and nominal_check.problem is None:
-            return self._result("unchanged", None, nominal_check, [])
+            return self._result(Status.UNCHANGED, None, nominal_check, [])
         reason = None
         for divisor, ramp, preview_divisor in _ATTEMPTS:
             preview = max(2 * self.settings.control_cycle, self.preview / preview_divisor)
@@ -165,9 +168,9 @@ class _ObjectPlanner:
                 continue
             checked = self._check(profile)
             if checked.problem is None:
-                return self._result("planned", None, checked, legs)
+                return self._result(Status.PLANNED, None, checked, legs)
             reason = reason or checked.problem
-        return self._result("infeasible", reason, nominal_check or self._check(nominal), [])
+        return self._result(Status.INFEASIBLE, reason, nominal_check or self._check(nominal), [])
 
     # -- one attempt -------------------------------------------------------------------------
 
@@ -317,8 +320,8 @@ class _ObjectPlanner:
                 f"t={stg.t[times.min()]:.2f} and {stg.t[times.max()]:.2f} s; the goal "
                 f"s={s_b:g} is not reached by t={self.t_limit:g} s")
 
-    def _result(self, status: str, reason: str | None, checked: _Checked,
+    def _result(self, status: Status, reason: str | None, checked: _Checked,
                 legs: list[Leg]) -> ObjectPlan:
         return ObjectPlan(self.obj.name, True, self.obj.priority, status, reason, self.desired,
-                          float(checked.samples["t"][-1]), checked.clearance, checked.samples,
+                          float(checked.samples.t[-1]), checked.clearance, checked.samples,
                           legs)

@@ -41,7 +41,7 @@ import numpy as np
 import taichi as ti
 
 from tigrid import runtime
-from tigrid.eikonal._common import GridSolver, Problem, godunov_update, root_constants
+from tigrid.planning.eikonal._common import GridSolver, Problem, godunov_update, root_constants
 
 TILE = 32
 # The dataflow schedules blocks of GROUP x GROUP tiles (relaxed one tile after the other):

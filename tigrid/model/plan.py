@@ -11,17 +11,63 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path as FilePath
-from typing import Any
+from enum import StrEnum
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
 from tigrid.errors import PlanFileError
 from tigrid.files import write_atomic
-from tigrid.stg import STG
+from tigrid.planning.stg import STG
 
-SAMPLE_KEYS = ("t", "s", "v", "a", "x", "y")
-STATUSES = ("planned", "unchanged", "infeasible", "uncontrolled")
+
+class Status(StrEnum):
+    """What the planner did with an object (the plan file's ``status``)."""
+
+    PLANNED = "planned"            # speed changed
+    UNCHANGED = "unchanged"        # the nominal constant speed was safe and is kept exactly
+    INFEASIBLE = "infeasible"      # no verified profile; the nominal motion is kept
+    UNCONTROLLED = "uncontrolled"  # an obstacle: its samples are its nominal motion
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """An object's motion, sampled every ``sample_dt`` from its start time.
+
+    Every attribute is an array of the same length n. ``a`` holds from a sample to the
+    next (its last value is the last interval's), so ``s`` and ``v`` follow from it.
+
+    Attributes
+    ----------
+    t : ndarray
+        Sample times, seconds, increasing; the last one is the arrival.
+    s, v, a : ndarray
+        Distance along the path, speed and acceleration (length units, seconds).
+    x, y : ndarray
+        Position.
+    heading : ndarray or None
+        Direction of travel, radians counter-clockwise from +x; None for a plan file
+        that does not carry it (formats.md makes it optional).
+    """
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray | None = None
+
+    KEYS: ClassVar[tuple[str, ...]] = ("t", "s", "v", "a", "x", "y", "heading")
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """The plan file's ``samples``: one list per key."""
+        return {key: getattr(self, key).tolist() for key in self.KEYS
+                if getattr(self, key) is not None}
 
 
 @dataclass
@@ -59,17 +105,17 @@ class Leg:
 
 @dataclass
 class ObjectPlan:
-    """The plan of one object; ``samples`` maps each of :data:`SAMPLE_KEYS` to an array."""
+    """The plan of one object, as the plan file holds it."""
 
     name: str
     controllable: bool
     priority: int | None
-    status: str
+    status: Status
     reason: str | None
     desired_arrival: float
     arrival: float
     min_clearance: float
-    samples: dict[str, np.ndarray]
+    samples: Samples
     legs: list[Leg] = field(default_factory=list)
 
     @property
@@ -80,13 +126,13 @@ class ObjectPlan:
     @property
     def max_abs_a(self) -> float:
         """Largest |acceleration| of the profile."""
-        a = self.samples["a"][:-1]
+        a = self.samples.a[:-1]
         return float(np.abs(a).max()) if a.size else 0.0
 
     @property
     def speed_deviation(self) -> float:
         """Integral of |v - v_nominal| dt (length units); v_nominal is the start speed."""
-        t, v = self.samples["t"], self.samples["v"] - self.samples["v"][0]
+        t, v = self.samples.t, self.samples.v - self.samples.v[0]
         h = np.diff(t)
         lo, hi = v[:-1], v[1:]
         same = lo * hi >= 0
@@ -102,7 +148,7 @@ class ObjectPlan:
             "name": self.name,
             "controllable": self.controllable,
             "priority": self.priority,
-            "status": self.status,
+            "status": self.status.value,
             "reason": self.reason,
             "desired_arrival": self.desired_arrival,
             "arrival": self.arrival,
@@ -110,7 +156,7 @@ class ObjectPlan:
             "delay": self.delay,
             "max_abs_a": self.max_abs_a,
             "speed_deviation": self.speed_deviation,
-            "samples": {key: self.samples[key].tolist() for key in SAMPLE_KEYS},
+            "samples": self.samples.to_dict(),
         }
 
 
@@ -134,7 +180,7 @@ class Plan:
     @property
     def infeasible(self) -> list[ObjectPlan]:
         """The controllable objects that could not be planned."""
-        return [obj for obj in self.objects if obj.status == "infeasible"]
+        return [obj for obj in self.objects if obj.status is Status.INFEASIBLE]
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready form of formats.md."""
@@ -175,7 +221,7 @@ def load_plan(path: str | os.PathLike) -> Plan:
     """Read a plan file written by ``tigrid plan`` (or by anything that follows formats.md)."""
     source = str(path)
     try:
-        text = FilePath(path).read_text()
+        text = Path(path).read_text()
     except OSError as exc:
         raise PlanFileError(f"{source}: cannot read plan file: {exc.strerror}") from None
     try:
@@ -194,12 +240,15 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
         _require(key in data, source, where, f"missing key '{key}'")
     name = str(data["name"])
     where = f"object '{name}'"
-    _require(data["status"] in STATUSES, source, where,
-             f"key 'status': must be one of {', '.join(STATUSES)}, got {data['status']!r}")
+    statuses = [status.value for status in Status]
+    _require(data["status"] in statuses, source, where,
+             f"key 'status': must be one of {', '.join(statuses)}, got {data['status']!r}")
     raw = data["samples"]
     _require(isinstance(raw, dict), source, where, "key 'samples': must be an object")
-    samples = {}
-    for key in SAMPLE_KEYS:
+    arrays = {}
+    for key in Samples.KEYS:
+        if key == "heading" and key not in raw:
+            continue  # formats.md's plan files have no heading: it follows from the path
         _require(key in raw, source, where, f"key 'samples.{key}': missing")
         try:
             values = np.asarray(raw[key], dtype=float)
@@ -207,19 +256,20 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
             values = np.array([np.nan])
         _require(values.ndim == 1 and values.size > 0 and np.all(np.isfinite(values)),
                  source, where, f"key 'samples.{key}': must be a non-empty list of finite numbers")
-        samples[key] = values
-    sizes = {values.size for values in samples.values()}
+        arrays[key] = values
+    sizes = {values.size for values in arrays.values()}
     _require(len(sizes) == 1, source, where, "key 'samples': every list must have the same length")
-    _require(bool(np.all(np.diff(samples["t"]) > 0)), source, where,
+    samples = Samples(**arrays)
+    _require(bool(np.all(np.diff(samples.t) > 0)), source, where,
              "key 'samples.t': sample times must increase")
     return ObjectPlan(
         name=name,
         controllable=bool(data.get("controllable", False)),
         priority=data.get("priority"),
-        status=data["status"],
+        status=Status(data["status"]),
         reason=data.get("reason"),
-        desired_arrival=float(data.get("desired_arrival", samples["t"][-1])),
-        arrival=float(data.get("arrival", samples["t"][-1])),
+        desired_arrival=float(data.get("desired_arrival", samples.t[-1])),
+        arrival=float(data.get("arrival", samples.t[-1])),
         min_clearance=_float_or_nan(data.get("min_clearance")),
         samples=samples,
     )

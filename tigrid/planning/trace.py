@@ -5,7 +5,7 @@ length). Each step of half a cell goes along the negative upwind gradient of T w
 direction clamped into the velocity cone. Where that step would enter a forbidden cell,
 leave the cone-reachable domain or fail to descend (corners, flat regions, the cone's
 edge), a fan of directions across the cone is tried, and where none of those descends, the
-discrete lattice step (as long as tigrid.reach's) to the cell with the least
+discrete lattice step (as long as tigrid.planning.reach's) to the cell with the least
 ``T + distance``: the trace never moves back in s or t, never enters a forbidden cell and
 always ends on the goal line when it starts inside the domain.
 """
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from tigrid.reach import MAX_DS_CELLS, MAX_DT_CELLS
+from tigrid.planning.reach import MAX_DS_CELLS, MAX_DT_CELLS
 
 _STEP = 0.5          # cells per trace step
 _PROBE = 0.25        # cells between the points that check a step's segment

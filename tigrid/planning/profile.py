@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.geometry import Path
+from tigrid.model.geometry import Route
+from tigrid.model.plan import Samples
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,8 @@ def join(profiles: list[Profile]) -> Profile:
     return Profile(t, s, v, a, last.arrival, last.s_end)
 
 
-def samples(profile: Profile, path: Path, start_time: float,
-            sample_dt: float) -> dict[str, np.ndarray]:
+def samples(profile: Profile, path: Route, start_time: float,
+            sample_dt: float) -> Samples:
     """Plan-file samples: every ``sample_dt`` from ``start_time``, the last one at arrival.
 
     ``control_cycle`` is a multiple of ``sample_dt`` (the loader checks), so every sample
@@ -157,7 +158,7 @@ def samples(profile: Profile, path: Path, start_time: float,
     v = profile.v[n] + a * tau
     s[-1] = profile.s_end
     xy = path.position(s)
-    return {"t": t, "s": s, "v": v, "a": a, "x": xy[..., 0], "y": xy[..., 1]}
+    return Samples(t, s, v, a, xy[..., 0], xy[..., 1], path.heading(s))
 
 
 def _crossing(distance: float, v: float, a: float, cycle: float) -> float:

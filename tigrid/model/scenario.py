@@ -13,7 +13,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from enum import Enum
-from pathlib import Path as FilePath
+from pathlib import Path
 from typing import Any
 
 from tigrid.errors import ScenarioError
@@ -151,7 +151,7 @@ class Scenario:
         return dataclasses.replace(self, planning=planning)
 
 
-def load_scenario(path: str | FilePath) -> Scenario:
+def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
     Raises
@@ -162,7 +162,7 @@ def load_scenario(path: str | FilePath) -> Scenario:
     """
     source = str(path)
     try:
-        text = FilePath(path).read_bytes().decode("utf-8")
+        text = Path(path).read_bytes().decode("utf-8")
     except OSError as exc:
         raise ScenarioError(f"{source}: cannot read scenario: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:

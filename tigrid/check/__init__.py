@@ -1,0 +1,1 @@
+"""Checking plans against the exact geometry: verification and nominal conflicts."""

@@ -1,0 +1,1 @@
+"""The data model: scenarios, path geometry and motions, plan files."""

@@ -1,0 +1,1 @@
+"""The planning pipeline: STG, cone reachability, Eikonal front, trace, profile, planner."""

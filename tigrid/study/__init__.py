@@ -1,0 +1,1 @@
+"""Studies: benchmarks and scaling of the solvers and the planner."""
