@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="directory for the CSVs and index.html (default: reports/scaling)")
     scale.set_defaults(func=_cmd_scale)
 
+    _add_generate(sub)
+
     bench = sub.add_parser("bench", help="benchmark a pipeline stage (eikonal: the solvers)")
     stages = bench.add_subparsers(dest="stage", required=True, metavar="STAGE")
     eikonal = stages.add_parser(
@@ -115,6 +117,41 @@ def build_parser() -> argparse.ArgumentParser:
     eikonal.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     eikonal.set_defaults(func=_cmd_bench)
     return parser
+
+
+def _add_generate(sub) -> None:
+    """``tigrid generate FAMILY ...``: one subcommand per family, options from its list."""
+    from tigrid.study.families import FAMILIES
+
+    generate = sub.add_parser("generate", help="write a generated scenario (a seeded family)")
+    families = generate.add_subparsers(dest="family", required=True, metavar="FAMILY")
+    for family in FAMILIES.values():
+        parser = families.add_parser(family.name, help=family.help)
+        for option in family.options:
+            parser.add_argument(f"--{option.name}", type=option.type, default=option.default,
+                                choices=option.choices, help=option.help)
+        parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+        parser.add_argument("-o", "--output", required=True, metavar="FILE",
+                            help="scenario TOML file to write")
+        parser.set_defaults(func=_cmd_generate, options=family.options)
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from tigrid.files import write_atomic
+    from tigrid.model.scenario import parse_scenario
+    from tigrid.study.families import generate, to_toml
+
+    parameters = {option.name: getattr(args, option.name) for option in args.options}
+    try:
+        data = generate(args.family, args.seed, **parameters)
+    except ValueError as exc:
+        raise ScenarioError(f"command line: {exc}") from None
+    check_writable(args.output)
+    parse_scenario(data, source=args.output)  # what is written must load
+    write_atomic(args.output, to_toml(data))
+    print(f"{args.family}: {data['name']}: {len(data['object'])} objects written to "
+          f"{args.output}")
+    return 0
 
 
 def _int_list(text: str) -> list[int]:

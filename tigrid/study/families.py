@@ -1,0 +1,155 @@
+"""Scenario families: seeded generators of scenarios for benchmarks and studies.
+
+Every family is a function ``(seed, **parameters) -> dict`` returning a scenario mapping in
+the file format (docs/formats.md); :func:`to_toml` writes it and the normal loader
+(:func:`tigrid.model.scenario.parse_scenario`) reads it back. One seed always gives the
+same scenario. :data:`FAMILIES` lists them with their parameters, and ``tigrid generate
+<family>`` is built from that list.
+
+Families
+--------
+fleet
+    ``robots`` controllable robots on parallel lanes 400 long (along x, from x = 0 to
+    x = 400, lanes 10 apart, radius 2, speed 5, v_max 10, v_min 0 so that a robot may
+    wait, a_max 2, priorities by lane), and ``obstacles`` uncontrolled ones crossing the
+    lanes at right angles (radius 2, speed uniform in [4, 8], crossing at x uniform in
+    [40, 360], northbound or southbound, starting at a time uniform in [0, 60] s).
+    ``density = "dense"``: every obstacle crosses every lane, from 10 below the first lane
+    to 10 above the last. ``density = "sparse"``: each obstacle crosses one or two
+    neighbouring lanes, from 5 before the first of them to 5 past the last, like traffic
+    in a yard. The horizon is set to 160 s (twice a robot's nominal travel), so the grid
+    of every robot has the same size whatever the fleet.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+FLEET_LANE_LENGTH = 400.0
+FLEET_LANE_SPACING = 10.0
+FLEET_HORIZON = 160.0
+DENSITIES = ("dense", "sparse")
+
+
+@dataclass(frozen=True)
+class Option:
+    """One parameter of a family: its name, type, default, help and allowed values."""
+
+    name: str
+    type: type
+    default: object
+    help: str
+    choices: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Family:
+    """A scenario family: ``build(seed, **parameters)`` gives a scenario mapping."""
+
+    name: str
+    help: str
+    options: tuple[Option, ...]
+    build: Callable[..., dict]
+
+
+def fleet(seed: int, robots: int, obstacles: int, density: str = "sparse") -> dict:
+    """A lane-crossing fleet (see the module docstring).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the obstacles' crossing points, directions, speeds and start times.
+    robots : int
+        Robots, >= 1; robot ``k`` (from 1) has priority ``k`` on lane y = 10 (k - 1).
+    obstacles : int
+        Crossing obstacles, >= 0.
+    density : {"dense", "sparse"}
+        Every obstacle crosses every lane, or one or two neighbouring lanes.
+    """
+    if robots < 1 or obstacles < 0:
+        raise ValueError(f"fleet: need robots >= 1 and obstacles >= 0, got {robots}, "
+                         f"{obstacles}")
+    if density not in DENSITIES:
+        raise ValueError(f"fleet: density must be one of {', '.join(DENSITIES)}, "
+                         f"got {density!r}")
+    rng = np.random.default_rng(seed)
+    lanes = FLEET_LANE_SPACING * np.arange(robots)
+    objects = [{"name": f"robot{k + 1}", "controllable": True, "priority": k + 1,
+                "radius": 2.0, "speed": 5.0, "v_max": 10.0, "v_min": 0.0, "a_max": 2.0,
+                "start": [0.0, float(y)], "path": [{"line": [FLEET_LANE_LENGTH, float(y)]}]}
+               for k, y in enumerate(lanes)]
+    for j in range(obstacles):
+        x = float(rng.uniform(40.0, FLEET_LANE_LENGTH - 40.0))
+        if density == "dense":
+            y0, y1 = lanes[0] - 10.0, lanes[-1] + 10.0
+        else:
+            first = int(rng.integers(robots))
+            last = min(first + int(rng.integers(2)), robots - 1)
+            y0, y1 = lanes[first] - 5.0, lanes[last] + 5.0
+        if rng.random() < 0.5:
+            y0, y1 = y1, y0
+        objects.append({"name": f"obstacle{j + 1}", "radius": 2.0,
+                        "speed": round(float(rng.uniform(4.0, 8.0)), 3),
+                        "start_time": round(float(rng.uniform(0.0, 60.0)), 3),
+                        "start": [round(x, 3), float(y0)],
+                        "path": [{"line": [round(x, 3), float(y1)]}]})
+    return {"name": f"fleet-{density}-{robots}x{obstacles}-seed{seed}",
+            "description": f"{robots} robots on parallel lanes, {obstacles} {density} "
+                           f"crossing obstacles (tigrid generate fleet, seed {seed})",
+            "planning": {"horizon": FLEET_HORIZON},
+            "object": objects}
+
+
+FAMILIES: dict[str, Family] = {
+    "fleet": Family(
+        "fleet", "robots on parallel lanes, obstacles crossing them",
+        (Option("robots", int, 8, "robots, one per lane (default: 8)"),
+         Option("obstacles", int, 16, "crossing obstacles (default: 16)"),
+         Option("density", str, "sparse", "dense: every obstacle crosses every lane; "
+                "sparse (default): one or two lanes each", DENSITIES)),
+        fleet),
+}
+
+
+def generate(family: str, seed: int, **parameters) -> dict:
+    """The scenario mapping of ``family`` for ``seed`` and ``parameters``."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
+    return FAMILIES[family].build(seed, **parameters)
+
+
+def to_toml(scenario: dict) -> str:
+    """A scenario mapping as TOML text: one ``[[object]]`` table per object, values inline.
+
+    Values are what families produce (strings, booleans, finite numbers, arrays and
+    tables of them); a JSON string is a valid TOML basic string.
+    """
+    lines = [f"{key} = {_value(value)}" for key, value in scenario.items()
+             if key not in ("planning", "object")]
+    if scenario.get("planning"):
+        lines += ["", "[planning]"] + [f"{k} = {_value(v)}"
+                                       for k, v in scenario["planning"].items()]
+    for obj in scenario["object"]:
+        lines += ["", "[[object]]"] + [f"{k} = {_value(v)}" for k, v in obj.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        if not math.isfinite(value):
+            raise ValueError(f"to_toml: a scenario value must be finite, got {value}")
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_value(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"to_toml: cannot write a {type(value).__name__}")
