@@ -54,7 +54,7 @@ def _open(html_path, tmp_path) -> tuple[dict, str, str]:
 def report(scenarios_dir, tmp_path_factory):
     _chromium()
     scenario = tigrid.load_scenario(scenarios_dir / "paper_example2.toml")
-    return build_report(scenario, tigrid.plan(scenario), tmp_path_factory.mktemp("report"))
+    return build_report(tigrid.run(scenario), tmp_path_factory.mktemp("report"))
 
 
 def test_report_passes_its_self_test_in_chromium(report, tmp_path):

@@ -71,16 +71,11 @@ def _imports(path: Path) -> list[tuple[int, str]]:
 
 
 MODULES = sorted(PACKAGE.rglob("*.py"))
-# Known upward imports still being removed (issue 8): Leg carries an STG; the report plans.
-# This set must end empty.
-_KNOWN = {"tigrid.model.plan", "tigrid.report"}
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
 def test_no_layer_imports_upward(path):
     me = _module_name(path)
-    if me in _KNOWN:
-        pytest.xfail("known upward import, being removed")
     upward = []
     for line, target in _imports(path):
         if target == "tigrid" and me != "tigrid":

@@ -39,7 +39,7 @@ def paper_plans(scenarios_dir):
 @pytest.mark.parametrize("solver", ["relax", "fmm"])
 def test_paper_examples_are_planned_and_safe(paper_plans, name, solver):
     scenario, plans = paper_plans[name]
-    result = plans[solver]
+    result = plans[solver].plan
     for spec in scenario.controllable():
         obj = result.object(spec.name)
         # Every controllable object of both examples meets an obstacle at nominal speed.
@@ -55,17 +55,17 @@ def test_paper_examples_are_planned_and_safe(paper_plans, name, solver):
 def test_relax_and_fmm_plans_agree(paper_plans, name):
     scenario, plans = paper_plans[name]
     for spec in scenario.controllable():
-        a, b = (plans[s].object(spec.name).samples for s in ("relax", "fmm"))
+        a, b = (plans[s].plan.object(spec.name).samples for s in ("relax", "fmm"))
         assert a.t.shape == b.t.shape
         assert np.max(np.abs(a.s - b.s)) <= 1e-6 * path_of(spec).length
 
 
 def test_example2_object2_avoids_object1_as_planned(paper_plans):
     scenario, plans = paper_plans["paper_example2"]
-    result = plans["relax"]
+    result = plans["relax"].plan
     after_goal = scenario.planning.after_goal
     spec = scenario.object("object2")
-    leg = result.object("object2").legs[0]
+    leg = plans["relax"].legs["object2"][0]
     others = [object_motion(o, None, after_goal) for o in scenario.uncontrolled()]
 
     def regions(first):
@@ -103,27 +103,28 @@ def _free_crossing(**planning):
 
 def test_free_nominal_line_is_kept_exactly():
     scenario = _free_crossing()
-    obj = plan(scenario).object("robot")
+    planned = plan(scenario)
+    obj = planned.plan.object("robot")
     assert obj.status == "unchanged"
     t = obj.samples.t
     assert t[0] == 0.0 and t[-1] == pytest.approx(10.0)
     np.testing.assert_allclose(np.diff(t[:-1]), 0.01)
     np.testing.assert_allclose(obj.samples.s, 5.0 * t, atol=1e-9)
     assert np.all(obj.samples.v == 5.0) and np.all(obj.samples.a == 0.0)
-    assert obj.legs == []
+    assert planned.legs["robot"] == ()
 
 
 def test_earliest_objective_arrives_early():
     scenario = _free_crossing(objective="earliest")
-    obj = plan(scenario).object("robot")
+    obj = plan(scenario).plan.object("robot")
     assert obj.status == "planned"
     assert obj.arrival < obj.desired_arrival - 1.0
-    assert verify_plan(scenario, plan(scenario)) == []
+    assert verify_plan(scenario, plan(scenario).plan) == []
 
 
 def test_infeasible_start_reports_the_blocker(scenarios_dir):
     scenario = load_scenario(scenarios_dir / "infeasible_start.toml")
-    obj = plan(scenario).object("robot")
+    obj = plan(scenario).plan.object("robot")
     assert obj.status == "infeasible"
     assert "parked" in obj.reason and "start" in obj.reason
     # An infeasible object keeps its nominal motion in the plan.
@@ -133,7 +134,7 @@ def test_infeasible_start_reports_the_blocker(scenarios_dir):
 @pytest.mark.parametrize("name", ["shallow_crossing", "composite_path", "overtake", "crowded"])
 def test_bundled_scenarios_are_safe(scenarios_dir, name):
     scenario = load_scenario(scenarios_dir / f"{name}.toml")
-    result = plan(scenario)
+    result = plan(scenario).plan
     assert verify_plan(scenario, result) == []
     for spec in scenario.controllable():
         obj = result.object(spec.name)
@@ -146,9 +147,10 @@ def test_subtasks_are_planned_leg_by_leg(scenarios_dir):
     spec = scenario.controllable()[0]
     (s_mid, arrive_mid), = [(s, a) for s, a in path_of(spec).subtasks if a is not None
                              and s < path_of(spec).length - 1e-9]
-    obj = plan(scenario).object(spec.name)
-    assert len(obj.legs) == 2
-    second = obj.legs[1]
+    planned = plan(scenario)
+    obj = planned.plan.object(spec.name)
+    assert len(planned.legs[spec.name]) == 2
+    second = planned.legs[spec.name][1]
     assert second.stg.s[0] >= s_mid - 1e-9
     # The second leg starts on a control-cycle boundary at the first one's end state.
     t_mid = float(np.interp(s_mid, obj.samples.s, obj.samples.t))
@@ -158,14 +160,14 @@ def test_subtasks_are_planned_leg_by_leg(scenarios_dir):
 
 def test_same_plan_every_run(scenarios_dir):
     scenario = load_scenario(scenarios_dir / "paper_example2.toml")
-    a, b = plan(scenario).to_dict(), plan(scenario).to_dict()
+    a, b = plan(scenario).plan.to_dict(), plan(scenario).plan.to_dict()
     a.pop("timings"), b.pop("timings")
     assert a == b
 
 
 def test_plan_round_trips_through_json(paper_plans):
     scenario, plans = paper_plans["paper_example2"]
-    text = plans["relax"].to_json()
+    text = plans["relax"].plan.to_json()
     again = Plan.from_dict(json.loads(text))
     assert again.to_json() == text
     assert verify_plan(scenario, again) == []
@@ -185,7 +187,7 @@ def test_cli_plan_writes_the_plan_and_verify_accepts_it(scenarios_dir, tmp_path)
     assert [o.status for o in loaded.objects][:2] == ["planned", "planned"]
     # One thread or two: the same plan (the in-process plans run on all cores).
     scenario = load_scenario(scenarios_dir / "paper_example2.toml")
-    here = plan(scenario)
+    here = plan(scenario).plan
     for name in ("object1", "object2"):
         np.testing.assert_allclose(loaded.object(name).samples.s,
                                    here.object(name).samples.s, rtol=0, atol=1e-6 * 200)
@@ -196,9 +198,9 @@ def test_cli_plan_writes_the_plan_and_verify_accepts_it(scenarios_dir, tmp_path)
 
 def test_cli_verify_catches_an_edited_plan(scenarios_dir, tmp_path, paper_plans):
     scenario, plans = paper_plans["paper_example2"]
-    data = plans["relax"].to_dict()
+    data = plans["relax"].plan.to_dict()
     # Replace object1's profile by its nominal motion: it then runs into objects 3 and 4.
-    data["objects"][0]["samples"] = _nominal_samples(scenario, "object1", plans["relax"])
+    data["objects"][0]["samples"] = _nominal_samples(scenario, "object1", plans["relax"].plan)
     edited = tmp_path / "edited.json"
     edited.write_text(json.dumps(data))
     done = _run("verify", scenarios_dir / "paper_example2.toml", edited)
@@ -250,7 +252,7 @@ def test_speed_deviation_integrates_piecewise_linear_speed():
 def test_cli_verify_rejects_sample_times_that_do_not_increase(scenarios_dir, tmp_path,
                                                               paper_plans):
     # A plan file with a repeated sample time used to crash verify with a traceback.
-    data = paper_plans["paper_example2"][1]["relax"].to_dict()
+    data = paper_plans["paper_example2"][1]["relax"].plan.to_dict()
     data["objects"][0]["samples"]["t"][3] = data["objects"][0]["samples"]["t"][2]
     edited = tmp_path / "repeated.json"
     edited.write_text(json.dumps(data))
@@ -282,7 +284,7 @@ def test_a_last_subtask_shorter_than_a_cycle(tail):
         _robot([{"line": [50.0, 0.0], "arrive": 12.0}, {"line": [50.0 + tail, 0.0]}]),
         {"name": "far", "radius": 1.0, "speed": 1.0, "start": [0.0, 90.0],
          "path": [{"line": [10.0, 90.0]}]}]})
-    result = plan(scenario)
+    result = plan(scenario).plan
     assert result.object("robot").status == "planned", result.object("robot").reason
     assert verify_plan(scenario, result) == []
     assert result.object("robot").samples.s[-1] == pytest.approx(50.0 + tail)
@@ -303,7 +305,7 @@ def test_parallel_motion_near_contact_terminates(gap):
     hit = encounter(robot, beside, 0.01)
     assert hit.clearance == pytest.approx(gap, abs=1e-12)
     assert hit.safe == (gap > 0)
-    result = plan(scenario).object("robot")
+    result = plan(scenario).plan.object("robot")
     if gap > 0:
         assert result.status == "unchanged"
     else:
@@ -317,7 +319,7 @@ def test_stay_arrives_only_where_the_goal_stays_free():
         _robot([{"line": [50.0, 0.0]}]),
         {"name": "late", "radius": 2.0, "speed": 5.0, "start_time": 17.0,
          "start": [50.0, -25.0], "path": [{"line": [50.0, 25.0]}]}]})
-    result = plan(scenario)
+    result = plan(scenario).plan
     robot = result.object("robot")
     assert robot.status == "planned", robot.reason
     assert robot.arrival > 22.0

@@ -78,7 +78,7 @@ def scenarios(draw):
           derandomize=True)
 @given(scenarios())
 def test_random_scenarios_are_safe_or_infeasible_with_a_reason(scenario):
-    result = plan(scenario)
+    result = plan(scenario).plan
     assert verify_plan(scenario, result) == []
     for spec in scenario.controllable():
         obj = result.object(spec.name)

@@ -17,7 +17,8 @@ from htmlpage import ids_in, parse_html, records, svg_of
 import tigrid
 from tigrid.check.conflicts import nominal_conflicts
 from tigrid.cli import main
-from tigrid.report import build_report, compare_plans
+from tigrid.pipeline import compare_plans
+from tigrid.report import build_report
 from tigrid.report.timeline import N_FRAMES
 
 PAPER = ("paper_example1.toml", "paper_example2.toml")
@@ -25,13 +26,13 @@ PAPER = ("paper_example1.toml", "paper_example2.toml")
 
 @pytest.fixture(scope="module")
 def planned(scenarios_dir):
-    """(scenario, fresh plan) per scenario file, planned once per module."""
+    """(scenario, run of a fresh plan) per scenario file, planned once per module."""
     cache = {}
 
     def get(name):
         if name not in cache:
             scenario = tigrid.load_scenario(scenarios_dir / name)
-            cache[name] = (scenario, tigrid.plan(scenario))
+            cache[name] = (scenario, tigrid.run(scenario))
         return cache[name]
 
     return get
@@ -39,10 +40,10 @@ def planned(scenarios_dir):
 
 @pytest.fixture(scope="module", params=PAPER)
 def paper_report(request, planned, tmp_path_factory):
-    scenario, plan = planned(request.param)
-    path = build_report(scenario, plan, tmp_path_factory.mktemp("report"))
+    scenario, result = planned(request.param)
+    path = build_report(result, tmp_path_factory.mktemp("report"))
     assert path.name == "index.html"
-    return scenario, plan, parse_html(path.read_text())
+    return scenario, result, parse_html(path.read_text())
 
 
 def _stg_images(section):
@@ -88,19 +89,20 @@ def test_workspace_shows_paths_disks_starts_goals_and_conflicts(paper_report):
 
 
 def test_each_controllable_object_has_stg_motion_and_clearance(paper_report):
-    scenario, plan, page = paper_report
+    scenario, result, page = paper_report
     for spec in scenario.controllable():
-        obj = plan.object(spec.name)
+        obj = result.plan.object(spec.name)
+        legs = result.legs[spec.name]
         section = page.find("section", id=f"object-{spec.name}")
         assert section.get("data-status") == obj.status
         stgs = _stg_images(section)
-        assert len(stgs) == max(1, len(obj.legs))
+        assert len(stgs) == max(1, len(legs))
         for img in stgs:
             ids = ids_in(svg_of(img))
             for part in ("stg-forbidden", "stg-nominal", "stg-cone", "stg-cone-v_max",
                          "stg-planned", "stg-goal"):
                 assert part in ids, f"{spec.name}: STG without {part}"
-            if obj.legs:
+            if legs:
                 assert {"stg-T-contours", "stg-traced"} <= ids
         motion = svg_of(section.find("img", alt=f"{spec.name}: velocity and acceleration"))
         assert {"motion-v", "motion-v0", "motion-v_max", "motion-a",
@@ -131,7 +133,8 @@ def test_stg_marker_map_matches_the_axes(paper_report):
 
 
 def test_timeline_moves_every_object_and_marker(paper_report):
-    scenario, plan, page = paper_report
+    scenario, result, page = paper_report
+    plan = result.plan
     slider = page.find("input", id="timeline-slider")
     assert slider.get("type") == "range" and int(slider.get("max")) == N_FRAMES - 1
     data = json.loads(page.find("script", id="timeline-data").text())
@@ -151,7 +154,8 @@ def test_timeline_moves_every_object_and_marker(paper_report):
 
 
 def test_summary_table(paper_report):
-    scenario, plan, page = paper_report
+    scenario, result, page = paper_report
+    plan = result.plan
     rows = records(page.find("section", id="summary"))
     assert [r["object"] for r in rows] == [o.name for o in scenario.objects]
     for row in rows:
@@ -171,17 +175,17 @@ def test_summary_table(paper_report):
 
 
 def test_timings_and_solver_agreement(paper_report):
-    _, plan, page = paper_report
+    _, result, page = paper_report
+    legs = [leg for name in result.legs for leg in result.legs[name]]
     stages = [r["stage"] for r in records(page.find("section", id="timings"))]
     for stage in ("STG", "Eikonal solve (relax)", "trace", "profile", "verify", "total",
                   "Eikonal solve: relax", "Eikonal solve: fmm"):
         assert stage in stages
     agreement = page.find("section", id="agreement")
     rows = records(agreement)
-    assert len(rows) == sum(len(o.legs) for o in plan.objects)
+    assert len(rows) == len(legs)
     worst = float(agreement.find("span", id="agreement-max").text())
-    scale = max(np.nanmax(np.where(np.isfinite(leg.T), leg.T, np.nan))
-                for o in plan.objects for leg in o.legs)
+    scale = max(np.nanmax(np.where(np.isfinite(leg.T), leg.T, np.nan)) for leg in legs)
     assert worst <= 1e-9 * scale  # the same discrete equations: equal to rounding
     assert all(r["same finite cells"] == "True" for r in rows)
 
@@ -193,8 +197,8 @@ def test_safe_plan_reports_no_violation(paper_report):
 
 
 def test_infeasible_object_has_its_reason_on_the_stg(planned, tmp_path):
-    scenario, plan = planned("infeasible_start.toml")
-    page = parse_html(build_report(scenario, plan, tmp_path).read_text())
+    _, result = planned("infeasible_start.toml")
+    page = parse_html(build_report(result, tmp_path).read_text())
     section = page.find("section", id="object-robot")
     assert section.get("data-status") == "infeasible"
     assert "parked" in section.find("p", cls="reason").text()
@@ -205,9 +209,9 @@ def test_infeasible_object_has_its_reason_on_the_stg(planned, tmp_path):
 
 
 def test_report_from_unedited_plan_file_matches(planned, tmp_path, monkeypatch, scenarios_dir):
-    scenario, plan = planned("paper_example2.toml")
+    scenario, result = planned("paper_example2.toml")
     plan_file = tmp_path / "plan.json"
-    plan.write(plan_file)
+    result.plan.write(plan_file)
     monkeypatch.chdir(tmp_path)
     assert main(["report", str(scenarios_dir / "paper_example2.toml"), "--plan",
                  str(plan_file)]) == 0
@@ -220,8 +224,8 @@ def test_report_from_unedited_plan_file_matches(planned, tmp_path, monkeypatch, 
 
 
 def test_report_from_edited_plan_shows_what_changed(planned, tmp_path, scenarios_dir):
-    scenario, plan = planned("paper_example2.toml")
-    data = json.loads(plan.to_json())
+    _, result = planned("paper_example2.toml")
+    data = json.loads(result.plan.to_json())
     (edited,) = [o for o in data["objects"] if o["name"] == "object2"]
     n = len(edited["samples"]["s"])
     for k in range(n // 3, n // 2):  # object2 lags 2 length units behind for a while
@@ -251,20 +255,21 @@ def test_report_from_edited_plan_shows_what_changed(planned, tmp_path, scenarios
 
 def test_compare_plans_sees_only_what_differs(planned):
     # The plan read back from its JSON is the same plan; a different arrival is not.
-    scenario, plan = planned("paper_example2.toml")
+    scenario, result = planned("paper_example2.toml")
+    plan = result.plan
     loaded = type(plan).from_dict(json.loads(plan.to_json()))
-    assert not any(c["changed"] for c in compare_plans(scenario, loaded, plan).values())
+    assert not any(c.changed for c in compare_plans(scenario, loaded, plan).values())
     loaded.object("object1").arrival += 0.5
     changes = compare_plans(scenario, loaded, plan)
-    assert changes["object1"]["changed"] and "arrival +0.5 s" in changes["object1"]["what"]
-    assert not changes["object2"]["changed"]
+    assert changes["object1"].changed and "arrival +0.5 s" in changes["object1"].what
+    assert not changes["object2"].changed
 
 
 @pytest.mark.parametrize("edit", ["not json", "drop object3", "other scenario"])
 def test_report_bad_plan_file_is_one_line_exit_2(edit, planned, tmp_path, scenarios_dir,
                                                   capsys):
-    _, plan = planned("paper_example2.toml")
-    data = json.loads(plan.to_json())
+    _, result = planned("paper_example2.toml")
+    data = json.loads(result.plan.to_json())
     if edit == "drop object3":
         data["objects"] = [o for o in data["objects"] if o["name"] != "object3"]
     elif edit == "other scenario":

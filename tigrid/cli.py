@@ -20,7 +20,6 @@ from tigrid.check.conflicts import Conflict, nominal_conflicts
 from tigrid.errors import PlanFileError, ScenarioError
 from tigrid.files import check_writable
 from tigrid.model.geometry import desired_arrival, path_of
-from tigrid.model.plan import Status
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
 
 EXIT_VIOLATION = 1
@@ -207,13 +206,14 @@ def _configure_runtime(arch: str | None, threads: int | None) -> None:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from tigrid.planning.planner import plan
+    from tigrid import pipeline
 
     scenario = load_scenario(args.scenario)
     _configure_runtime(args.arch, args.threads)
     check_writable(args.output)  # before the work, not after it
-    result = plan(scenario, solver=args.solver, objective=args.objective,
-                  regions=args.regions, ds=args.ds)
+    # The planner verifies every object it plans; the plan file needs nothing more.
+    result = pipeline.run(scenario, solver=args.solver, objective=args.objective,
+                          regions=args.regions, ds=args.ds, verify=False, details=False).plan
     result.write(args.output)
     if args.json:
         print(result.to_json())
@@ -247,14 +247,14 @@ def plan_table(result) -> pd.DataFrame:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from tigrid.check.verify import verify_plan
+    from tigrid import pipeline
 
     scenario = load_scenario(args.scenario)
-    plan = _load_plan_for(args.plan, scenario)
-    violations = verify_plan(scenario, plan)
+    result = pipeline.run(scenario, plan_file=args.plan, replan=False, details=False)
+    violations = result.violations
     for violation in violations:
         print(f"violation: {violation}")
-    checked = sum(obj.status in (Status.PLANNED, Status.UNCHANGED) for obj in plan.objects)
+    checked = pipeline.checked_objects(result)
     if violations:
         print(f"{args.plan}: {len(violations)} violation(s)")
         return EXIT_VIOLATION
@@ -262,29 +262,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_plan_for(path: str, scenario: Scenario):
-    """Read a plan file, refusing one made for another scenario."""
-    from tigrid.model.plan import load_plan
-
-    plan = load_plan(path)
-    if plan.scenario != scenario.name:
-        raise PlanFileError(f"{path}: key 'scenario': the plan is for {plan.scenario!r}, "
-                            f"not {scenario.name!r} ({scenario.source})")
-    return plan
-
-
 def _cmd_report(args: argparse.Namespace) -> int:
-    from tigrid.planning.planner import plan
+    from tigrid import pipeline
     from tigrid.report import build_report
 
     scenario = load_scenario(args.scenario)
     _configure_runtime(args.arch, args.threads)
-    if args.plan:
-        shown = _load_plan_for(args.plan, scenario)
-    else:
-        shown = plan(scenario)
+    result = pipeline.run(scenario, plan_file=args.plan)
+    shown = result.plan
     out_dir = args.output or os.path.join("reports", scenario.name)
-    path = build_report(scenario, shown, out_dir, plan_file=args.plan)
+    path = build_report(result, out_dir)
     if not args.plan:
         shown.write(path.parent / "plan.json")
         print(plan_table(shown).to_string(index=False))

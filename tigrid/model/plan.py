@@ -1,8 +1,9 @@
 """The plan: what ``tigrid plan`` computes and writes (see the README, "Plan file").
 
-A :class:`Plan` holds one :class:`ObjectPlan` per scenario object. Controllable objects
-also carry their :class:`Leg` s (one per subtask): the space/time graph, the arrival-time
-field and the traced speed path, kept in memory for reports and never serialised.
+A :class:`Plan` holds one :class:`ObjectPlan` per scenario object: what the plan file
+holds, nothing more. The planner's compute artifacts (each leg's space/time graph,
+arrival-time field and traced speed path) are kept beside it, in
+:class:`tigrid.planning.planner.Planned`.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, ClassVar
@@ -19,7 +20,6 @@ import numpy as np
 
 from tigrid.errors import PlanFileError
 from tigrid.files import write_atomic
-from tigrid.planning.stg import STG
 
 
 class Status(StrEnum):
@@ -71,39 +71,6 @@ class Samples:
 
 
 @dataclass
-class Leg:
-    """One subtask of a controllable object, as the planner solved it.
-
-    Attributes
-    ----------
-    stg : STG
-        The leg's space/time graph.
-    T : ndarray, shape ``stg.shape``
-        Arrival time of the front started at the goal, in normalised length units;
-        ``inf`` outside the cone-reachable domain.
-    speed_path : ndarray, shape (n, 2)
-        The traced speed path, columns ``(s, t)`` in real units.
-    source : tuple of int or ndarray of bool
-        The front's source: the goal cell ``(k, m)`` or a mask of goal cells.
-    solver : str
-        The Eikonal solver that produced ``T``.
-    clearance : float
-        Cells within which the front slowed down near forbidden cells (0: the plain
-        binary speed of the paper), in the accepted attempt.
-    speed : ndarray, shape ``stg.shape``
-        The front's speed the solver was given: 0 outside the domain, at most 1 inside.
-    """
-
-    stg: STG
-    T: np.ndarray
-    speed_path: np.ndarray
-    source: tuple[int, int] | np.ndarray
-    solver: str
-    clearance: float
-    speed: np.ndarray
-
-
-@dataclass
 class ObjectPlan:
     """The plan of one object, as the plan file holds it."""
 
@@ -116,7 +83,6 @@ class ObjectPlan:
     arrival: float
     min_clearance: float
     samples: Samples
-    legs: list[Leg] = field(default_factory=list)
 
     @property
     def delay(self) -> float:
@@ -143,7 +109,7 @@ class ObjectPlan:
         return float(area.sum())
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON-ready form of formats.md (legs left out), with the derived metrics."""
+        """The JSON-ready form of formats.md, with the derived metrics."""
         return {
             "name": self.name,
             "controllable": self.controllable,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,17 +24,69 @@ from tigrid._version import __version__
 from tigrid.check.verify import check_object, object_motion
 from tigrid.errors import ScenarioError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
-from tigrid.model.plan import Leg, ObjectPlan, Plan, Samples, Status
+from tigrid.model.plan import ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
 from tigrid.planning import eikonal, reach
 from tigrid.planning.profile import Limits, Profile, constant, join, samples, track
 from tigrid.planning.stg import STG, build_stg, default_ds, default_horizon
 from tigrid.planning.trace import trace
 
+# The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
+STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
 # Retry schedule: (ds divisor, clearance in cells, preview divisor). The first attempt is
 # the paper's method as it stands; the later ones keep the speed path further from the
 # regions (fast marching square: the front slows down near them) and track it more tightly.
 _ATTEMPTS = ((1, 0, 1), (1, 0, 4), (1, 4, 2), (1, 4, 8), (1, 10, 4), (2, 8, 4), (2, 16, 8))
+
+
+@dataclass(frozen=True, eq=False)
+class Leg:
+    """One subtask of a controllable object, as the planner solved it.
+
+    Attributes
+    ----------
+    stg : STG
+        The leg's space/time graph.
+    T : ndarray, shape ``stg.shape``
+        Arrival time of the front started at the goal, in normalised length units;
+        ``inf`` outside the cone-reachable domain.
+    speed_path : ndarray, shape (n, 2)
+        The traced speed path, columns ``(s, t)`` in real units.
+    source : tuple of int or ndarray of bool
+        The front's source: the goal cell ``(k, m)`` or a mask of goal cells.
+    solver : str
+        The Eikonal solver that produced ``T``.
+    clearance : float
+        Cells within which the front slowed down near forbidden cells (0: the plain
+        binary speed of the paper), in the accepted attempt.
+    speed : ndarray, shape ``stg.shape``
+        The front's speed the solver was given: 0 outside the domain, at most 1 inside.
+    """
+
+    stg: STG
+    T: np.ndarray
+    speed_path: np.ndarray
+    source: tuple[int, int] | np.ndarray
+    solver: str
+    clearance: float
+    speed: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Planned:
+    """What :func:`plan` returns: the plan file's model and, beside it, the solved legs.
+
+    Attributes
+    ----------
+    plan : Plan
+        What the plan file holds.
+    legs : mapping of str to tuple of Leg
+        Per controllable object, the legs of its accepted attempt, one per subtask; empty
+        for an object kept at its nominal speed (unchanged or infeasible).
+    """
+
+    plan: Plan
+    legs: Mapping[str, tuple[Leg, ...]]
 
 
 @dataclass(frozen=True)
@@ -78,7 +131,7 @@ class _Blocked(Exception):
 
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
-         ds: float | None = None) -> Plan:
+         ds: float | None = None) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
@@ -90,10 +143,10 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
 
     Returns
     -------
-    Plan
-        One entry per scenario object, in scenario order; ``timings`` in seconds
+    Planned
+        The plan (one entry per scenario object, in scenario order; ``timings`` in seconds
         (``warmup_s``: Taichi's start-up and JIT compilation for new grid shapes, kept
-        apart from the planning stages and from ``total_s``).
+        apart from the planning stages and from ``total_s``) and each object's legs.
     """
     p = scenario.planning
     settings = Settings(
@@ -105,19 +158,22 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     )
     if settings.ds is not None and not settings.ds > 0:
         raise ValueError(f"ds must be > 0, got {settings.ds}")
-    timings: dict[str, float] = defaultdict(float)
+    timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
     runtime.ensure_init()
     timings["warmup_s"] = time.perf_counter() - clock
     planned: dict[str, ObjectPlan] = {}
+    legs: dict[str, tuple[Leg, ...]] = {}
     for obj in scenario.controllable():
         obstacles = [_motion_of(scenario, other, planned.get(other.name))
                      for other in scenario.avoided_by(obj)]
-        planned[obj.name] = _ObjectPlanner(scenario, obj, obstacles, settings, timings).run()
+        planned[obj.name], legs[obj.name] = _ObjectPlanner(scenario, obj, obstacles, settings,
+                                                           timings).run()
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
-    return Plan(scenario.name, __version__, settings.as_dict(scenario), objects,
-                {key: round(value, 6) for key, value in timings.items()})
+    result = Plan(scenario.name, __version__, settings.as_dict(scenario), objects,
+                  {key: round(value, 6) for key, value in timings.items()})
+    return Planned(result, legs)
 
 
 def _motion_of(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan | None) -> Motion:
@@ -152,7 +208,7 @@ class _ObjectPlanner:
                      if s_end < self.path.length - 1e-9]
         self.legs.append((self.path.length, self.desired))
 
-    def run(self) -> ObjectPlan:
+    def run(self) -> tuple[ObjectPlan, tuple[Leg, ...]]:
         nominal = constant(self.obj.start_time, 0.0, self.obj.speed, self.path.length,
                            self.settings.control_cycle)
         nominal_check = self._check(nominal) if self._keeps_nominal() else None
@@ -321,7 +377,7 @@ class _ObjectPlanner:
                 f"s={s_b:g} is not reached by t={self.t_limit:g} s")
 
     def _result(self, status: Status, reason: str | None, checked: _Checked,
-                legs: list[Leg]) -> ObjectPlan:
+                legs: list[Leg]) -> tuple[ObjectPlan, tuple[Leg, ...]]:
         return ObjectPlan(self.obj.name, True, self.obj.priority, status, reason, self.desired,
-                          float(checked.samples.t[-1]), checked.clearance, checked.samples,
-                          legs)
+                          float(checked.samples.t[-1]), checked.clearance,
+                          checked.samples), tuple(legs)

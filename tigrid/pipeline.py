@@ -1,0 +1,352 @@
+"""The one orchestration: plan (or load a plan file), verify, measure; a typed result.
+
+:func:`run` is what the CLI (``plan``, ``verify``, ``report``) and the Python API call.
+It returns a frozen :class:`Run` that holds everything a report shows: the scenario, the
+plan, the legs the planner solved (STG, T, traced path), the whole-path STG of objects it
+solved none for, the verification result, the nominal conflicts, solver agreement per
+leg and the timings. Renderers (``tigrid.report``) are functions of a :class:`Run`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tigrid.check.conflicts import Conflict, nominal_conflicts
+from tigrid.check.verify import Violation, object_motion, verify_plan
+from tigrid.errors import PlanFileError
+from tigrid.model.geometry import path_of
+from tigrid.model.plan import Plan, Status, load_plan
+from tigrid.model.scenario import ObjectSpec, Regions, Scenario
+from tigrid.planning.planner import Leg, Planned, plan
+from tigrid.planning.stg import STG, build_stg, default_ds, default_horizon
+
+__all__ = ["Agreement", "Closest", "Difference", "Run", "checked_objects",
+           "closest_approaches", "compare_plans", "load_plan_for", "run", "solver_agreement",
+           "whole_path_stg"]
+
+# Samples that differ by less than this (relative to the path length) are the same plan.
+_SAME_RTOL = 1e-6
+# The plan-file settings a fresh plan of a loaded file is made with.
+_PLAN_SETTINGS = ("solver", "objective", "regions", "ds")
+
+
+@dataclass(frozen=True)
+class Difference:
+    """How a plan's object differs from a fresh plan's (``what`` is empty when it does not).
+
+    Lengths in the scenario's length unit, times in seconds.
+    """
+
+    object: str
+    what: str
+    max_ds: float
+    d_arrival: float
+    max_dv: float
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.what)
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """One leg's arrival-time field solved by both solvers (same speed, same source).
+
+    ``*_s``: the timed second call; ``*_first_s``: the first (allocation and compilation).
+    ``max_diff``: max |T_relax - T_fmm| over the cells both find finite (NaN if none).
+    """
+
+    object: str
+    leg: int
+    shape: tuple[int, int]
+    relax_s: float
+    fmm_s: float
+    relax_first_s: float
+    fmm_first_s: float
+    relax_sweeps: int
+    fmm_pops: int
+    finite_cells: int
+    same_finite_cells: bool
+    max_diff: float
+
+
+@dataclass(frozen=True)
+class Closest:
+    """A controllable object's closest approach: clearance ``d - (R_i + R_j)`` to ``other``
+    at time ``t``, the object then at ``(x, y)``."""
+
+    object: str
+    other: str
+    clearance: float
+    t: float
+    x: float
+    y: float
+
+
+@dataclass(frozen=True, eq=False)
+class Run:
+    """Everything one orchestration produced.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    plan : Plan
+        The plan shown: the fresh one, or the one read from ``plan_file``.
+    legs : mapping of str to tuple of Leg
+        The legs of the plan made here (the fresh plan, or ``reference`` for a plan file),
+        per controllable object.
+    whole_path : mapping of str to STG
+        For each controllable object without legs: its whole-path STG among the plan's
+        motions of what it must avoid (only when ``details``).
+    violations : tuple of Violation or None
+        The verification of ``plan``; None when not verified.
+    conflicts : tuple of Conflict
+        Nominal conflicts (only when ``details``).
+    closest : mapping of str to Closest
+        Per controllable object, its closest approach in ``plan`` (only when ``details``).
+    agreement : tuple of Agreement
+        Both solvers on each leg of ``legs`` (only when ``details``).
+    timings : mapping of str to float
+        Seconds per orchestration stage, in pipeline order (``plan_s``, ``verify_s``,
+        ``agreement_s``); the planner's own stages are in ``plan.timings`` (or
+        ``reference.timings``).
+    plan_file : str or None
+        Where ``plan`` was read from.
+    reference : Plan or None
+        The fresh plan made for a plan file, with the file's settings.
+    differences : mapping of str to Difference
+        Per object, how ``plan`` differs from ``reference`` (empty without a reference).
+    """
+
+    scenario: Scenario
+    plan: Plan
+    legs: Mapping[str, tuple[Leg, ...]]
+    violations: tuple[Violation, ...] | None
+    timings: Mapping[str, float]
+    whole_path: Mapping[str, STG] = field(default_factory=dict)
+    conflicts: tuple[Conflict, ...] = ()
+    closest: Mapping[str, Closest] = field(default_factory=dict)
+    agreement: tuple[Agreement, ...] = ()
+    plan_file: str | None = None
+    reference: Plan | None = None
+    differences: Mapping[str, Difference] = field(default_factory=dict)
+
+    @property
+    def from_file(self) -> bool:
+        return self.plan_file is not None
+
+    @property
+    def background(self) -> Plan:
+        """The plan whose legs are drawn: the fresh one."""
+        return self.reference if self.reference is not None else self.plan
+
+
+def run(scenario: Scenario, *, solver: str | None = None, objective: str | None = None,
+        regions: str | None = None, ds: float | None = None,
+        plan_file: str | os.PathLike | None = None, replan: bool = True,
+        verify: bool = True, details: bool = True) -> Run:
+    """Plan ``scenario`` (or load ``plan_file``), verify the plan and measure it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A loaded scenario.
+    solver, objective, regions, ds
+        Override the scenario's ``[planning]`` values (a fresh plan only; a plan file's
+        fresh reference uses the file's settings).
+    plan_file : path, optional
+        Show this plan file instead of planning; it must be for ``scenario``.
+    replan : bool
+        With ``plan_file``: plan afresh too (the report's background and differences).
+    verify : bool
+        Verify the shown plan in continuous time.
+    details : bool
+        Everything a report draws besides: whole-path STGs, nominal conflicts, closest
+        approaches and solver agreement on every leg.
+    """
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+    reference = None
+    legs: Mapping[str, tuple[Leg, ...]] = {}
+    if plan_file is None:
+        planned = plan(scenario, solver=solver, objective=objective, regions=regions, ds=ds)
+        shown, legs = planned.plan, planned.legs
+        timings["plan_s"] = time.perf_counter() - clock
+    else:
+        plan_file = str(plan_file)
+        shown = load_plan_for(plan_file, scenario)
+        timings["load_s"] = time.perf_counter() - clock
+        if replan:
+            clock = time.perf_counter()
+            planned = _replan(scenario, shown)
+            reference, legs = planned.plan, planned.legs
+            timings["plan_s"] = time.perf_counter() - clock
+
+    violations = None
+    if verify:
+        clock = time.perf_counter()
+        violations = tuple(verify_plan(scenario, shown))
+        timings["verify_s"] = time.perf_counter() - clock
+
+    differences = compare_plans(scenario, shown, reference) if reference is not None else {}
+    if not details:
+        return Run(scenario, shown, legs, violations, timings, plan_file=plan_file,
+                   reference=reference, differences=differences)
+
+    clock = time.perf_counter()
+    whole_path = {spec.name: whole_path_stg(scenario, spec, shown)
+                  for spec in scenario.controllable() if not legs.get(spec.name)}
+    conflicts = tuple(nominal_conflicts(scenario))
+    closest = closest_approaches(scenario, shown)
+    timings["details_s"] = time.perf_counter() - clock
+    clock = time.perf_counter()
+    agreement = solver_agreement(legs)
+    timings["agreement_s"] = time.perf_counter() - clock
+    return Run(scenario, shown, legs, violations, timings, whole_path, conflicts, closest,
+               agreement, plan_file, reference, differences)
+
+
+def load_plan_for(path: str | os.PathLike, scenario: Scenario) -> Plan:
+    """Read a plan file, refusing one made for another scenario or missing an object."""
+    source = str(path)
+    loaded = load_plan(path)
+    if loaded.scenario != scenario.name:
+        raise PlanFileError(f"{source}: key 'scenario': the plan is for {loaded.scenario!r}, "
+                            f"not {scenario.name!r} ({scenario.source})")
+    names = {obj.name for obj in loaded.objects}
+    missing = [spec.name for spec in scenario.objects if spec.name not in names]
+    if missing:
+        raise PlanFileError(f"{source}: no entry for object '{missing[0]}' of "
+                            f"{scenario.source}")
+    return loaded
+
+
+def _replan(scenario: Scenario, shown: Plan) -> Planned:
+    """Plan ``scenario`` afresh with the settings ``shown`` was made with."""
+    options = {key: shown.settings[key] for key in _PLAN_SETTINGS
+               if shown.settings.get(key) is not None}
+    return plan(scenario, **options)
+
+
+def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str, Difference]:
+    """Per object of ``scenario``: whether ``shown`` differs from ``reference``, and how.
+
+    Samples are compared as motions (s at the union of both sample times), so a plan
+    resampled at another ``sample_dt`` but describing the same motion is unchanged.
+    """
+    after_goal = scenario.planning.after_goal
+    out = {}
+    for spec in scenario.objects:
+        obj, ref = shown.object(spec.name), reference.object(spec.name)
+        t = np.union1d(obj.samples.t, ref.samples.t)
+        s_a = object_motion(spec, obj.samples, after_goal).s(t)
+        s_b = object_motion(spec, ref.samples, after_goal).s(t)
+        max_ds = float(np.max(np.abs(s_a - s_b)))
+        scale = max(float(np.max(np.abs(ref.samples.s))), 1.0)
+        d_arrival = obj.arrival - ref.arrival
+        what = []
+        if obj.status != ref.status:
+            what.append(f"status {ref.status} -> {obj.status}")
+        if max_ds > _SAME_RTOL * scale:
+            what.append(f"s differs by up to {max_ds:.4g}")
+        if abs(d_arrival) > _SAME_RTOL * max(abs(ref.arrival), 1.0):
+            what.append(f"arrival {d_arrival:+.4g} s")
+        v_diff = float(np.max(np.abs(np.interp(t, obj.samples.t, obj.samples.v)
+                                     - np.interp(t, ref.samples.t, ref.samples.v))))
+        if v_diff > _SAME_RTOL * max(float(np.max(np.abs(ref.samples.v))), 1.0):
+            what.append(f"v differs by up to {v_diff:.4g}")
+        out[obj.name] = Difference(obj.name, "; ".join(what), max_ds, d_arrival, v_diff)
+    return out
+
+
+def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan) -> STG:
+    """The whole-path STG of ``spec`` among ``shown``'s motions of what it must avoid, at
+    the planner's default resolution and horizon."""
+    after_goal = scenario.planning.after_goal
+    obstacles = [object_motion(o, shown.object(o.name).samples, after_goal)
+                 for o in scenario.avoided_by(spec)]
+    path = path_of(spec)
+    ds = shown.settings.get("ds") or scenario.planning.ds or default_ds(
+        path.length, min([spec.radius] + [o.radius for o in obstacles]))
+    horizon = scenario.planning.horizon or default_horizon(
+        path.length, spec.speed, spec.start_time, shown.object(spec.name).desired_arrival,
+        obstacles)
+    return build_stg(path, spec.radius, spec.speed, spec.v_min, spec.v_max, obstacles,
+                     t0=spec.start_time, horizon=horizon, ds=ds,
+                     regions=Regions(shown.settings.get("regions") or scenario.planning.regions))
+
+
+def closest_approaches(scenario: Scenario, shown: Plan, n: int = 4000) -> dict[str, Closest]:
+    """Per controllable object, where in ``shown`` it comes closest to what it avoids.
+
+    Sampled on ``n`` times over the object's motion, for the report's annotation; the
+    rigorous minimum is the plan's ``min_clearance``.
+    """
+    after_goal = scenario.planning.after_goal
+    motions = {spec.name: object_motion(spec, shown.object(spec.name).samples, after_goal)
+               for spec in scenario.objects}
+    out = {}
+    for spec in scenario.controllable():
+        me = motions[spec.name]
+        t = np.linspace(me.t_start, me.t_end, n)
+        best = None
+        for other in scenario.avoided_by(spec):
+            m = motions[other.name]
+            both = me.present(t) & m.present(t)
+            if not both.any():
+                continue
+            d = np.hypot(*(me.position(t) - m.position(t)).T) - (spec.radius + other.radius)
+            d = np.where(both, d, np.inf)
+            k = int(np.argmin(d))
+            if best is None or d[k] < best[0]:
+                best = (float(d[k]), other.name, float(t[k]))
+        if best is not None:
+            x, y = me.position(np.array(best[2]))
+            out[spec.name] = Closest(spec.name, best[1], best[0], best[2], float(x), float(y))
+    return out
+
+
+def solver_agreement(legs: Mapping[str, tuple[Leg, ...]]) -> tuple[Agreement, ...]:
+    """Solve each leg's STG with both solvers and compare the fields.
+
+    The speed and the source are the ones the planner gave the solver for that leg. Each
+    solver runs twice per leg: the first call (field allocation for the shape, kernel
+    compilation) and the timed second one are reported apart.
+    """
+    from tigrid.planning.eikonal import solve
+
+    rows = []
+    for name, object_legs in legs.items():
+        for n, leg in enumerate(object_legs):
+            if not leg.speed.any():
+                continue
+            fields, seconds, first, iterations = {}, {}, {}, {}
+            for solver in ("relax", "fmm"):
+                clock = time.perf_counter()
+                solve(leg.speed, leg.source, leg.stg.spacing, solver=solver)
+                first[solver] = time.perf_counter() - clock
+                fields[solver], info = solve(leg.speed, leg.source, leg.stg.spacing,
+                                             solver=solver, return_info=True)
+                seconds[solver], iterations[solver] = float(info["seconds"]), info["iterations"]
+            Tr, Tf = fields["relax"], fields["fmm"]
+            both = np.isfinite(Tr) & np.isfinite(Tf)
+            rows.append(Agreement(
+                object=name, leg=n + 1, shape=tuple(leg.T.shape),
+                relax_s=seconds["relax"], fmm_s=seconds["fmm"],
+                relax_first_s=first["relax"], fmm_first_s=first["fmm"],
+                relax_sweeps=int(iterations["relax"]), fmm_pops=int(iterations["fmm"]),
+                finite_cells=int(both.sum()),
+                same_finite_cells=bool(np.array_equal(np.isfinite(Tr), np.isfinite(Tf))),
+                max_diff=float(np.max(np.abs(Tr[both] - Tf[both]))) if both.any() else math.nan))
+    return tuple(rows)
+
+
+def checked_objects(result: Run) -> int:
+    """How many controllable objects of the shown plan verification checked."""
+    return sum(obj.status in (Status.PLANNED, Status.UNCHANGED) for obj in result.plan.objects)
