@@ -13,7 +13,7 @@ from tigrid.model.geometry import (
     nominal_motion,
     path_of,
 )
-from tigrid.model.scenario import AfterGoal, Arc, Line, load_scenario
+from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario
 
 
 def test_line_closed_form():
@@ -131,3 +131,20 @@ def test_scenario_objects(scenarios_dir):
     sc2 = load_scenario(scenarios_dir / "crowded.toml")
     assert desired_arrival(sc2.object("robot3")) == pytest.approx(80 / 10 + 2.5 * math.pi
                                                                   + 110 / 10)
+
+
+def _robot(path, start_time=2.0):
+    return ObjectSpec("r", True, 1, 1.0, 5.0, start_time, 10.0, 0.0, 1.0, (0.0, 0.0),
+                      tuple(path))
+
+
+def test_desired_arrival_rules():
+    # formats.md: the last segment's arrive; else the last earlier arrive plus the
+    # remaining length at nominal speed; else start_time + length / speed.
+    assert desired_arrival(_robot([Line((30.0, 0.0)), Line((30.0, 40.0), 25.0)])) == 25.0
+    assert desired_arrival(_robot([Line((30.0, 0.0), 9.0), Line((30.0, 40.0))])) == \
+        pytest.approx(9.0 + 40.0 / 5.0)
+    two_earlier = [Line((10.0, 0.0), 4.0), Line((30.0, 0.0), 12.0), Line((30.0, 40.0))]
+    assert desired_arrival(_robot(two_earlier)) == pytest.approx(12.0 + 40.0 / 5.0)
+    assert desired_arrival(_robot([Line((30.0, 0.0)), Line((30.0, 40.0))])) == \
+        pytest.approx(2.0 + 70.0 / 5.0)

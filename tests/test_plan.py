@@ -48,7 +48,20 @@ def test_paper_examples_are_planned_and_safe(paper_plans, name, solver):
         assert abs(obj.arrival - obj.desired_arrival) < 1.0
     assert verify_plan(scenario, result) == []
     _limits_hold(scenario, result)
-    assert result.settings["solver"] == solver
+    assert result.settings.solver.value == solver
+    written = result.to_dict()
+    assert written["settings"]["solver"] == solver and written["settings"]["ds"] == "default"
+    for spec in scenario.controllable():
+        entry = next(o for o in written["objects"] if o["name"] == spec.name)
+        legs, grid = entry["legs"], entry["grid"]
+        assert legs and all(leg["solver"] == solver for leg in legs)
+        # The default resolution was used and recorded (ds shrinks to whole cells).
+        assert grid["ds"] > 0 and grid["horizon"] > 0
+        assert all(leg["ds"] <= grid["ds"] * (1 + 1e-12) for leg in legs)
+        for leg in legs:
+            assert leg["n_s"] == round((leg["s1"] - leg["s0"]) / leg["ds"]) + 1
+            assert leg["dt"] == pytest.approx(leg["ds"] / spec.speed)
+            assert leg["horizon"] == pytest.approx((leg["n_t"] - 1) * leg["dt"])
 
 
 @pytest.mark.parametrize("name", ["paper_example1", "paper_example2"])

@@ -76,13 +76,19 @@ def test_controllable_sorted_by_priority():
     assert [o.name for o in sc.controllable()] == ["robot0", "robot1"]
 
 
-def test_replace_planning_validates():
+def test_settings_override_validates():
     sc = parse_scenario(BASE, source="x.toml")
-    changed = sc.replace_planning(solver="fmm", regions=Regions.PAPER, ds=None)
-    assert changed.planning.solver is Solver.FMM and changed.planning.regions is Regions.PAPER
-    assert changed.objects == sc.objects
-    with pytest.raises(ScenarioError, match=r"x.toml \(override\): \[planning\]: key 'solver'"):
-        sc.replace_planning(solver="magic")
+    changed = sc.planning.override("x.toml (override)", solver="fmm", regions=Regions.PAPER,
+                                   ds=None, horizon=30)
+    assert changed.solver is Solver.FMM and changed.regions is Regions.PAPER
+    assert changed.ds is None and changed.horizon == 30.0
+    assert changed.control_cycle == sc.planning.control_cycle
+    with pytest.raises(ScenarioError, match=r"x.toml \(override\): key 'solver': must be one"):
+        sc.planning.override("x.toml (override)", solver="magic")
+    with pytest.raises(ScenarioError, match=r"command line: key 'ds': must be > 0, got -1.0"):
+        sc.planning.override("command line", ds=-1)
+    with pytest.raises(TypeError, match="cannot override after_goal"):
+        sc.planning.override(after_goal="stay")
 
 
 def _set(path, value):

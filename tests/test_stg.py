@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from tigrid.errors import ScenarioError
+from tigrid.errors import PlanningError
 from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route, nominal_motion
 from tigrid.model.scenario import AfterGoal, Arc, Line, Regions, load_scenario
-from tigrid.planning.stg import build_stg, default_ds, default_horizon, object_stg
+from tigrid.model.settings import ObjectGrid, Settings
+from tigrid.planning.stg import build_stg, object_stg
 
 
 def colliding(path, radius, obstacles, s, t):
@@ -202,10 +203,10 @@ def test_paper_curved_path_is_an_error():
     arc = Route((0.0, 0.0), [Arc((10.0, 0.0), 90.0)])
     obstacle = NominalMotion(line((0.0, 5.0), (20.0, 5.0)), 1.0, "o", 1.0, 0.0)
     kw = dict(t0=0.0, horizon=5.0, ds=0.5, regions=Regions.PAPER)
-    with pytest.raises(ScenarioError, match="dominant object's path is curved"):
+    with pytest.raises(PlanningError, match="the path is curved"):
         build_stg(arc, 1.0, 1.0, 0.0, 2.0, [obstacle], **kw)
     curved = NominalMotion(arc, 1.0, "curvy", 1.0, 0.0)
-    with pytest.raises(ScenarioError, match="object 'curvy' has a curved path"):
+    with pytest.raises(PlanningError, match="object 'curvy' has a curved path"):
         build_stg(line((0.0, 5.0), (20.0, 5.0)), 1.0, 1.0, 0.0, 2.0, [curved], **kw)
 
 
@@ -220,12 +221,18 @@ def test_paper_rectangles_are_not_conservative():
 
 
 def test_defaults():
-    assert default_ds(200.0) == 0.5
-    assert default_ds(200.0, min_radius=0.6) == 0.3
-    o = NominalMotion(line((0.0, 0.0), (100.0, 0.0)), 1.0, "o", 2.0, 10.0)  # leaves at 60
-    assert default_horizon(100.0, 10.0, 5.0, 20.0) == 30.0          # 2 (t_desired - t0)
-    assert default_horizon(100.0, 10.0, 5.0, 20.0, [o]) == 65.0     # 60 - 5 + 100 / 10
-    assert default_horizon(100.0, 10.0, 5.0, 6.0) == 20.0           # floor 2 L / v0
+    def grid(settings=None, min_radius=10.0, t_last=5.0, desired=20.0):
+        return (settings or Settings()).grid(length=100.0, speed=10.0, start_time=5.0,
+                                             desired=desired, min_radius=min_radius,
+                                             t_last=t_last)
+
+    assert grid().ds == 0.25                                          # L / 400
+    assert grid(min_radius=0.3).ds == 0.15                            # at most R_min / 2
+    assert grid().horizon == 30.0                                     # 2 (t_desired - t0)
+    assert grid(t_last=60.0).horizon == 65.0                          # 60 - 5 + 100 / 10
+    assert grid(desired=6.0).horizon == 20.0                          # floor 2 L / v0
+    given = Settings(ds=0.7, horizon=12.0)
+    assert grid(given, min_radius=0.3, t_last=60.0) == ObjectGrid(0.7, 12.0)
 
 
 def test_object_stg(scenarios_dir):

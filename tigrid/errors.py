@@ -1,5 +1,7 @@
 """Exceptions for bad input: every one becomes a one-line message and exit 2 in the CLI."""
 
+from typing import Any
+
 
 class ScenarioError(ValueError):
     """A scenario file (or dict) that cannot be used; the message names file, object and key."""
@@ -7,3 +9,17 @@ class ScenarioError(ValueError):
 
 class PlanFileError(ValueError):
     """A plan file that cannot be read back."""
+
+
+class PlanningError(ValueError):
+    """A valid scenario that a planning choice cannot handle (e.g. ``regions = "paper"`` on
+    a curved path). Raised by the numeric layers, which know no file; the caller that
+    knows the file, the object and the key turns it into a :class:`ScenarioError`."""
+
+
+def describe(value: Any) -> str:
+    """A TOML-flavoured description of a value and its type, for messages."""
+    names = {bool: "boolean", str: "string", list: "array", dict: "table", int: "integer",
+             float: "float"}
+    kind = names.get(type(value), type(value).__name__)
+    return f"{kind} {value!r}" if kind in ("boolean", "string", "integer", "float") else kind

@@ -22,18 +22,15 @@ from tigrid.check.verify import Violation, object_motion, verify_plan
 from tigrid.errors import PlanFileError
 from tigrid.model.geometry import path_of
 from tigrid.model.plan import Plan, Status, load_plan
-from tigrid.model.scenario import ObjectSpec, Regions, Scenario
+from tigrid.model.scenario import ObjectSpec, Scenario
 from tigrid.planning.planner import Leg, Planned, plan
-from tigrid.planning.stg import STG, build_stg, default_ds, default_horizon
+from tigrid.planning.stg import STG, build_stg, object_grid
+from tigrid.tolerances import SAME_PLAN_RTOL
 
 __all__ = ["Agreement", "Closest", "Difference", "Run", "checked_objects",
            "closest_approaches", "compare_plans", "load_plan_for", "run", "solver_agreement",
            "whole_path_stg"]
 
-# Samples that differ by less than this (relative to the path length) are the same plan.
-_SAME_RTOL = 1e-6
-# The plan-file settings a fresh plan of a loaded file is made with.
-_PLAN_SETTINGS = ("solver", "objective", "regions", "ds")
 
 
 @dataclass(frozen=True)
@@ -229,9 +226,8 @@ def load_plan_for(path: str | os.PathLike, scenario: Scenario) -> Plan:
 
 def _replan(scenario: Scenario, shown: Plan) -> Planned:
     """Plan ``scenario`` afresh with the settings ``shown`` was made with."""
-    options = {key: shown.settings[key] for key in _PLAN_SETTINGS
-               if shown.settings.get(key) is not None}
-    return plan(scenario, **options)
+    used = shown.settings or scenario.planning
+    return plan(scenario, **{key: getattr(used, key) for key in used.OVERRIDABLE})
 
 
 def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str, Difference]:
@@ -253,13 +249,13 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
         what = []
         if obj.status != ref.status:
             what.append(f"status {ref.status} -> {obj.status}")
-        if max_ds > _SAME_RTOL * scale:
+        if max_ds > SAME_PLAN_RTOL * scale:
             what.append(f"s differs by up to {max_ds:.4g}")
-        if abs(d_arrival) > _SAME_RTOL * max(abs(ref.arrival), 1.0):
+        if abs(d_arrival) > SAME_PLAN_RTOL * max(abs(ref.arrival), 1.0):
             what.append(f"arrival {d_arrival:+.4g} s")
         v_diff = float(np.max(np.abs(np.interp(t, obj.samples.t, obj.samples.v)
                                      - np.interp(t, ref.samples.t, ref.samples.v))))
-        if v_diff > _SAME_RTOL * max(float(np.max(np.abs(ref.samples.v))), 1.0):
+        if v_diff > SAME_PLAN_RTOL * max(float(np.max(np.abs(ref.samples.v))), 1.0):
             what.append(f"v differs by up to {v_diff:.4g}")
         out[obj.name] = Difference(obj.name, "; ".join(what), max_ds, d_arrival, v_diff)
     return out
@@ -267,19 +263,14 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
 
 def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan) -> STG:
     """The whole-path STG of ``spec`` among ``shown``'s motions of what it must avoid, at
-    the planner's default resolution and horizon."""
-    after_goal = scenario.planning.after_goal
-    obstacles = [object_motion(o, shown.object(o.name).samples, after_goal)
+    the resolution the plan records for it (else the settings' one)."""
+    settings = shown.settings or scenario.planning
+    obstacles = [object_motion(o, shown.object(o.name).samples, settings.after_goal)
                  for o in scenario.avoided_by(spec)]
-    path = path_of(spec)
-    ds = shown.settings.get("ds") or scenario.planning.ds or default_ds(
-        path.length, min([spec.radius] + [o.radius for o in obstacles]))
-    horizon = scenario.planning.horizon or default_horizon(
-        path.length, spec.speed, spec.start_time, shown.object(spec.name).desired_arrival,
-        obstacles)
-    return build_stg(path, spec.radius, spec.speed, spec.v_min, spec.v_max, obstacles,
-                     t0=spec.start_time, horizon=horizon, ds=ds,
-                     regions=Regions(shown.settings.get("regions") or scenario.planning.regions))
+    grid = shown.object(spec.name).grid or object_grid(settings, spec, obstacles)
+    return build_stg(path_of(spec), spec.radius, spec.speed, spec.v_min, spec.v_max, obstacles,
+                     t0=spec.start_time, horizon=grid.horizon, ds=grid.ds,
+                     regions=settings.regions)
 
 
 def closest_approaches(scenario: Scenario, shown: Plan, n: int = 4000) -> dict[str, Closest]:

@@ -21,14 +21,10 @@ import numpy as np
 from tigrid.model.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
 from tigrid.model.plan import Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Scenario
+from tigrid.tolerances import CONTACT, LIMIT_RTOL, SAMPLE_RTOL
 
-# Relative tolerances: floating-point noise, not slack in the model.
-_LIMIT_RTOL = 1e-9
-_SAMPLE_RTOL = 1e-6
 _BISECTIONS = 60
 _MAX_POINTS = 4_000_000
-# Touching is not a collision ("closer than R_i + R_j"); floating point decides the rest.
-CONTACT_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -51,9 +47,9 @@ class Violation:
 class Encounter:
     """The closest approach of two motions: clearance ``d - (R_i + R_j)`` at time ``t``.
 
-    ``proven``: the rigorous lower bound of the distance is within :data:`CONTACT_TOL` of
-    ``R_i + R_j`` or above it over the whole overlap (or a sampled collision ended the
-    search). :attr:`safe` is what a plan needs.
+    ``proven``: the rigorous lower bound of the distance is within
+    :data:`tigrid.tolerances.CONTACT` of ``R_i + R_j`` or above it over the whole overlap
+    (or a sampled collision ended the search). :attr:`safe` is what a plan needs.
     """
 
     clearance: float
@@ -69,8 +65,8 @@ class Encounter:
 
     @property
     def safe(self) -> bool:
-        """Never closer than R_i + R_j (touching allowed, up to :data:`CONTACT_TOL`)."""
-        return self.proven and self.clearance >= -CONTACT_TOL
+        """Never closer than R_i + R_j (touching allowed, up to ``tolerances.CONTACT``)."""
+        return self.proven and self.clearance >= -CONTACT
 
 
 def encounter(a: Motion, b: Motion, step: float) -> Encounter:
@@ -102,13 +98,13 @@ def encounter(a: Motion, b: Motion, step: float) -> Encounter:
         return Encounter(np.nan, float(t[np.argmax(np.isnan(d))]), False)
     clearance, t_best = _polish(a, b, t, d, radius)
     for _ in range(_BISECTIONS):
-        if clearance < -CONTACT_TOL:
+        if clearance < -CONTACT:
             return Encounter(clearance, t_best, True)
         bound = 0.5 * (d[:-1] + d[1:] - lipschitz * np.diff(t))
-        # An interval too short to move the distance by CONTACT_TOL needs no bisection:
+        # An interval too short to move the distance by CONTACT needs no bisection:
         # its bound is already within the tolerance of its sampled ends.
-        open_ = np.flatnonzero((bound < radius - CONTACT_TOL)
-                               & (lipschitz * np.diff(t) > CONTACT_TOL))
+        open_ = np.flatnonzero((bound < radius - CONTACT)
+                               & (lipschitz * np.diff(t) > CONTACT))
         if open_.size == 0:
             return Encounter(clearance, t_best, True)
         if t.size + open_.size > _MAX_POINTS:
@@ -159,12 +155,12 @@ def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
         found.append(Violation(obj.name, kind, float(t[k]), float(x[k]), float(y[k]), detail))
 
     scale = max(path.length, 1.0)
-    if abs(t[0] - obj.start_time) > _SAMPLE_RTOL or abs(s[0]) > _SAMPLE_RTOL * scale:
+    if abs(t[0] - obj.start_time) > SAMPLE_RTOL or abs(s[0]) > SAMPLE_RTOL * scale:
         add("start", 0, f"must start at s=0, t={obj.start_time:g}; "
                         f"starts at s={s[0]:g}, t={t[0]:g}")
-    if abs(v[0] - obj.speed) > _SAMPLE_RTOL * obj.speed:
+    if abs(v[0] - obj.speed) > SAMPLE_RTOL * obj.speed:
         add("start", 0, f"must start at nominal speed {obj.speed:g}; starts at {v[0]:g}")
-    if abs(s[-1] - path.length) > _SAMPLE_RTOL * scale:
+    if abs(s[-1] - path.length) > SAMPLE_RTOL * scale:
         add("goal", -1, f"must end at the goal s={path.length:g}; ends at s={s[-1]:g}")
     h = np.diff(t)
     if np.any(h <= 0):
@@ -172,25 +168,25 @@ def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
         return found
     s_next = s[:-1] + v[:-1] * h + 0.5 * a[:-1] * h**2
     v_next = v[:-1] + a[:-1] * h
-    bad = np.flatnonzero((np.abs(s_next - s[1:]) > _SAMPLE_RTOL * scale)
-                         | (np.abs(v_next - v[1:]) > _SAMPLE_RTOL * max(obj.v_max, 1.0)))
+    bad = np.flatnonzero((np.abs(s_next - s[1:]) > SAMPLE_RTOL * scale)
+                         | (np.abs(v_next - v[1:]) > SAMPLE_RTOL * max(obj.v_max, 1.0)))
     if bad.size:
         add("samples", int(bad[0]), f"s, v and a disagree with constant acceleration at "
                                     f"{bad.size} sample(s)")
-    v_hi = obj.v_max * (1 + _LIMIT_RTOL)
-    v_lo = obj.v_min - _LIMIT_RTOL * obj.v_max
+    v_hi = obj.v_max * (1 + LIMIT_RTOL)
+    v_lo = obj.v_min - LIMIT_RTOL * obj.v_max
     for kind, mask, what in (("v_max", v > v_hi, f"speed {{:g}} > v_max {obj.v_max:g}"),
                              ("v_min", v < v_lo, f"speed {{:g}} < v_min {obj.v_min:g}")):
         if mask.any():
             k = int(np.argmax(mask))
             add(kind, k, what.format(v[k]))
-    over = np.abs(a[:-1]) > obj.a_max * (1 + _LIMIT_RTOL)
+    over = np.abs(a[:-1]) > obj.a_max * (1 + LIMIT_RTOL)
     if over.any():
         k = int(np.argmax(over))
         add("a_max", k, f"|a| = {abs(a[k]):g} > a_max {obj.a_max:g}")
     xy = path.position(s)
     off = np.hypot(xy[..., 0] - x, xy[..., 1] - y)
-    if np.any(off > _SAMPLE_RTOL * scale):
+    if np.any(off > SAMPLE_RTOL * scale):
         k = int(np.argmax(off))
         add("path", k, f"x, y are {off[k]:g} off the path at s={s[k]:g}")
     return found
@@ -225,7 +221,7 @@ def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
                                    first.y[0], f"a controllable object cannot be "
                                                   f"{entry.status.value!r}"))
         elif entry.status is Status.UNCHANGED and np.any(
-                np.abs(first.v - spec.speed) > _SAMPLE_RTOL * spec.speed):
+                np.abs(first.v - spec.speed) > SAMPLE_RTOL * spec.speed):
             found.append(Violation(spec.name, "status", first.t[0], first.x[0],
                                    first.y[0], "'unchanged' but not at constant nominal speed"))
         others = [motions[other.name] for other in scenario.avoided_by(spec)]

@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from tigrid.model.scenario import AfterGoal, Arc, ObjectSpec, Point, Segment
+from tigrid.model.scenario import AfterGoal, Arc, ObjectSpec, Point
+from tigrid.tolerances import PARALLEL
 
 ArrayLike = float | np.ndarray
 
@@ -92,7 +93,7 @@ class Route:
         """True when the whole path is one straight line (lines only, all one direction)."""
         if np.any(self._turn != 0):
             return False
-        return bool(np.allclose(self._dir, self._dir[0], atol=1e-9))
+        return bool(np.allclose(self._dir, self._dir[0], atol=PARALLEL))
 
 
 def path_of(obj: ObjectSpec) -> Route:
@@ -101,11 +102,16 @@ def path_of(obj: ObjectSpec) -> Route:
 
 
 def desired_arrival(obj: ObjectSpec) -> float:
-    """``arrive`` of the last segment, else start_time + length / speed (docs/formats.md)."""
-    last: Segment = obj.path[-1]
-    if last.arrive is not None:
-        return last.arrive
-    return obj.start_time + path_of(obj).length / obj.speed
+    """The desired arrival at the goal (docs/formats.md).
+
+    ``arrive`` of the last segment; else, when an earlier segment carries ``arrive``, the
+    last such time plus the remaining length / speed; else start_time + length / speed.
+    """
+    path = path_of(obj)
+    if obj.path[-1].arrive is not None:
+        return obj.path[-1].arrive
+    s_last, t_last = path.subtasks[-1] if path.subtasks else (0.0, obj.start_time)
+    return t_last + (path.length - s_last) / obj.speed
 
 
 class Motion:

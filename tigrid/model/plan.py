@@ -1,6 +1,8 @@
-"""The plan: what ``tigrid plan`` computes and writes (see the README, "Plan file").
+"""The plan: what ``tigrid plan`` computes and writes (docs/formats.md, "Plan file").
 
-A :class:`Plan` holds one :class:`ObjectPlan` per scenario object: what the plan file
+A :class:`Plan` holds the :class:`Settings` it was made with and one :class:`ObjectPlan`
+per scenario object; a controllable object records the grid it was planned on
+(:class:`ObjectGrid`, and a :class:`LegGrid` per subtask solved): what the plan file
 holds, nothing more. The planner's compute artifacts (each leg's space/time graph,
 arrival-time field and traced speed path) are kept beside it, in
 :class:`tigrid.planning.planner.Planned`.
@@ -11,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import Any, ClassVar
@@ -20,6 +22,10 @@ import numpy as np
 
 from tigrid.errors import PlanFileError
 from tigrid.files import write_atomic
+from tigrid.model.settings import ObjectGrid, Settings, Solver
+
+# The plan file's settings that describe the runtime, not the planning (tigrid.runtime).
+RUNTIME_KEYS = ("arch", "backend", "threads")
 
 
 class Status(StrEnum):
@@ -70,6 +76,55 @@ class Samples:
                 if getattr(self, key) is not None}
 
 
+@dataclass(frozen=True)
+class LegGrid:
+    """The grid one subtask (leg) was solved on, as the plan file's ``legs`` records it.
+
+    Attributes
+    ----------
+    s0, s1 : float
+        The stretch of path, length units.
+    t0 : float
+        The leg's start time, seconds (a control-cycle boundary).
+    ds, dt : float
+        Cell size actually used (ds shrunk so that whole cells span [s0, s1];
+        dt = ds / v0).
+    horizon : float
+        Seconds the grid covers from t0.
+    n_s, n_t : int
+        Grid nodes along s and t.
+    solver : Solver
+        The Eikonal solver.
+    slowdown_cells : float
+        Cells within which the front slowed down near forbidden ones (0: the paper's
+        binary speed).
+    """
+
+    s0: float
+    s1: float
+    t0: float
+    ds: float
+    dt: float
+    horizon: float
+    n_s: int
+    n_t: int
+    solver: Solver
+    slowdown_cells: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """One entry of the plan file's ``legs``."""
+        return {**{key: getattr(self, key) for key in ("s0", "s1", "t0", "ds", "dt", "horizon",
+                                                       "n_s", "n_t")},
+                "solver": self.solver.value, "slowdown_cells": self.slowdown_cells}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LegGrid:
+        """Inverse of :meth:`to_dict` (KeyError, TypeError or ValueError when malformed)."""
+        return cls(**{key: float(data[key]) for key in ("s0", "s1", "t0", "ds", "dt",
+                                                        "horizon", "slowdown_cells")},
+                   n_s=int(data["n_s"]), n_t=int(data["n_t"]), solver=Solver(data["solver"]))
+
+
 @dataclass
 class ObjectPlan:
     """The plan of one object, as the plan file holds it."""
@@ -83,6 +138,10 @@ class ObjectPlan:
     arrival: float
     min_clearance: float
     samples: Samples
+    # Controllable objects: the resolution it was planned at, and the grid of each leg
+    # solved (none for an unchanged or infeasible object).
+    grid: ObjectGrid | None = None
+    leg_grids: tuple[LegGrid, ...] = ()
 
     @property
     def delay(self) -> float:
@@ -122,19 +181,27 @@ class ObjectPlan:
             "delay": self.delay,
             "max_abs_a": self.max_abs_a,
             "speed_deviation": self.speed_deviation,
+            **({} if self.grid is None else {
+                "grid": {"ds": self.grid.ds, "horizon": self.grid.horizon},
+                "legs": [grid.to_dict() for grid in self.leg_grids]}),
             "samples": self.samples.to_dict(),
         }
 
 
 @dataclass
 class Plan:
-    """A whole scenario's plan: settings, one :class:`ObjectPlan` per object, timings."""
+    """A whole scenario's plan: settings, one :class:`ObjectPlan` per object, timings.
+
+    ``settings`` is None for a plan file that records none; ``runtime`` holds the
+    Taichi settings it ran with (``arch``, ``backend``, ``threads``).
+    """
 
     scenario: str
     tigrid_version: str
-    settings: dict[str, Any]
+    settings: Settings | None
     objects: list[ObjectPlan]
     timings: dict[str, float]
+    runtime: dict[str, Any] = field(default_factory=dict)
 
     def object(self, name: str) -> ObjectPlan:
         """The plan of the object called ``name``."""
@@ -148,12 +215,16 @@ class Plan:
         """The controllable objects that could not be planned."""
         return [obj for obj in self.objects if obj.status is Status.INFEASIBLE]
 
+    def settings_dict(self) -> dict[str, Any]:
+        """The plan file's ``settings``: the planning settings and the runtime's."""
+        return {**(self.settings.to_dict() if self.settings else {}), **self.runtime}
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready form of formats.md."""
         return {
             "scenario": self.scenario,
             "tigrid_version": self.tigrid_version,
-            "settings": self.settings,
+            "settings": self.settings_dict(),
             "objects": [obj.to_dict() for obj in self.objects],
             "timings": self.timings,
         }
@@ -174,12 +245,20 @@ class Plan:
             _require(key in data, source, "the top level", f"missing key '{key}'")
         objects = data["objects"]
         _require(isinstance(objects, list), source, "key 'objects'", "must be a list")
+        raw = data.get("settings")
+        _require(raw is None or isinstance(raw, dict), source, "key 'settings'",
+                 "must be an object")
+
+        def fail(key: str, message: str):
+            raise PlanFileError(f"{source}: key 'settings.{key}': {message}")
+
         return cls(
             scenario=str(data["scenario"]),
             tigrid_version=str(data.get("tigrid_version", "")),
-            settings=dict(data.get("settings") or {}),
+            settings=Settings.from_dict(raw, fail) if raw is not None else None,
             objects=[_object_from_dict(obj, source, n) for n, obj in enumerate(objects)],
             timings={k: float(v) for k, v in (data.get("timings") or {}).items()},
+            runtime={key: value for key, value in (raw or {}).items() if key in RUNTIME_KEYS},
         )
 
 
@@ -228,6 +307,14 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
     samples = Samples(**arrays)
     _require(bool(np.all(np.diff(samples.t) > 0)), source, where,
              "key 'samples.t': sample times must increase")
+    grid, leg_grids = None, ()
+    if data.get("grid") is not None:
+        try:
+            grid = ObjectGrid(float(data["grid"]["ds"]), float(data["grid"]["horizon"]))
+            leg_grids = tuple(LegGrid.from_dict(leg) for leg in data.get("legs") or ())
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlanFileError(f"{source}: {where}: key 'grid' or 'legs': malformed "
+                                f"({type(exc).__name__}: {exc})") from None
     return ObjectPlan(
         name=name,
         controllable=bool(data.get("controllable", False)),
@@ -238,6 +325,8 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
         arrival=float(data.get("arrival", samples.t[-1])),
         min_clearance=_float_or_nan(data.get("min_clearance")),
         samples=samples,
+        grid=grid,
+        leg_grids=leg_grids,
     )
 
 

@@ -12,36 +12,18 @@ import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from tigrid.errors import ScenarioError
+from tigrid.errors import ScenarioError, describe
+from tigrid.model.settings import AfterGoal, Objective, Regions, Settings, Solver
+from tigrid.tolerances import SAME_POINT
+
+# The settings' vocabulary is the scenario's: ``from tigrid.model.scenario import Regions``.
+__all__ = ["AfterGoal", "Arc", "Line", "ObjectSpec", "Objective", "Point", "Regions",
+           "Scenario", "Segment", "Settings", "Solver", "load_scenario", "parse_scenario"]
 
 Point = tuple[float, float]
-
-# Points closer than this (length units) are the same point: zero-length lines, zero-radius arcs.
-_TINY = 1e-9
-
-
-class Objective(Enum):
-    ON_TIME = "on_time"
-    EARLIEST = "earliest"
-
-
-class Regions(Enum):
-    EXACT = "exact"
-    PAPER = "paper"
-
-
-class AfterGoal(Enum):
-    VANISH = "vanish"
-    STAY = "stay"
-
-
-class Solver(Enum):
-    RELAX = "relax"
-    FMM = "fmm"
 
 
 @dataclass(frozen=True)
@@ -80,20 +62,6 @@ Segment = Line | Arc
 
 
 @dataclass(frozen=True)
-class Planning:
-    """The ``[planning]`` table; see docs/formats.md for each key."""
-
-    objective: Objective = Objective.ON_TIME
-    regions: Regions = Regions.EXACT
-    after_goal: AfterGoal = AfterGoal.VANISH
-    ds: float | None = None
-    horizon: float | None = None
-    control_cycle: float = 0.1
-    sample_dt: float = 0.01
-    solver: Solver = Solver.RELAX
-
-
-@dataclass(frozen=True)
 class ObjectSpec:
     """One ``[[object]]`` table. Controllable-only fields are None for obstacles."""
 
@@ -116,7 +84,7 @@ class Scenario:
 
     name: str
     description: str
-    planning: Planning
+    planning: Settings
     objects: tuple[ObjectSpec, ...]
     source: str = field(default="<string>")
 
@@ -139,16 +107,6 @@ class Scenario:
         """What ``obj`` must avoid: every uncontrolled object and every higher priority."""
         return tuple(other for other in self.objects if other.name != obj.name and (
             not other.controllable or other.priority < obj.priority))
-
-    def replace_planning(self, **changes: Any) -> Scenario:
-        """A copy with some planning settings changed (CLI overrides), validated like the file.
-
-        Values may be enum members or their strings; None means "not given" and is skipped.
-        """
-        raw = {**vars(self.planning), **{k: v for k, v in changes.items() if v is not None}}
-        raw = {k: (v.value if isinstance(v, Enum) else v) for k, v in raw.items() if v is not None}
-        planning = _parse_planning(raw, _Where(f"{self.source} (override)", "[planning]"))
-        return dataclasses.replace(self, planning=planning)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -179,13 +137,13 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     """Validate an already-decoded scenario mapping (same checks as :func:`load_scenario`)."""
     top = _Where(source)
     if not isinstance(data, dict):
-        raise ScenarioError(f"{source}: a scenario must be a table, got {_kind(data)}")
+        raise ScenarioError(f"{source}: a scenario must be a table, got {describe(data)}")
     _check_keys(data, _TOP_KEYS, top)
     name = _string(_required(data, "name", top), "name", top)
     description = _string(data.get("description", ""), "description", top)
     planning_raw = data.get("planning", {})
     if not isinstance(planning_raw, dict):
-        top.fail("planning", f"must be a table, got {_kind(planning_raw)}")
+        top.fail("planning", f"must be a table, got {describe(planning_raw)}")
     planning = _parse_planning(planning_raw, _Where(source, "[planning]"))
     tables = _required(data, "object", top)
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
@@ -210,14 +168,6 @@ class _Where:
         raise ScenarioError(f"{prefix}key '{key}': {message}")
 
 
-def _kind(value: Any) -> str:
-    """A TOML-flavoured description of a value's type, for messages."""
-    names = {bool: "boolean", str: "string", list: "array", dict: "table", int: "integer",
-             float: "float"}
-    kind = names.get(type(value), type(value).__name__)
-    return f"{kind} {value!r}" if kind in ("boolean", "string", "integer", "float") else kind
-
-
 def _check_keys(table: dict, allowed: tuple[str, ...], where: _Where, prefix: str = "") -> None:
     for key in table:
         if key not in allowed:
@@ -237,14 +187,14 @@ def _required(table: dict, key: str, where: _Where, prefix: str = "") -> Any:
 
 def _string(value: Any, key: str, where: _Where) -> str:
     if not isinstance(value, str):
-        where.fail(key, f"must be a string, got {_kind(value)}")
+        where.fail(key, f"must be a string, got {describe(value)}")
     return value
 
 
 def _number(value: Any, key: str, where: _Where) -> float:
     # bool is an int subclass in Python; `radius = true` is a typo, not 1.0.
     if isinstance(value, bool) or not isinstance(value, int | float):
-        where.fail(key, f"must be a number, got {_kind(value)}")
+        where.fail(key, f"must be a number, got {describe(value)}")
     if not math.isfinite(value):
         where.fail(key, f"must be finite, got {value}")
     return float(value)
@@ -259,47 +209,25 @@ def _positive(value: Any, key: str, where: _Where) -> float:
 
 def _point(value: Any, key: str, where: _Where) -> Point:
     if not isinstance(value, list) or len(value) != 2:
-        where.fail(key, f"must be two numbers [x, y], got {_kind(value)}")
+        where.fail(key, f"must be two numbers [x, y], got {describe(value)}")
     if any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
         where.fail(key, f"must be two numbers [x, y], got {value!r}")
     x, y = (_number(v, key, where) for v in value)
     return (x, y)
 
 
-def _enum(value: Any, enum: type[Enum], key: str, where: _Where) -> Enum:
-    choices = [member.value for member in enum]
-    if not isinstance(value, str) or value not in choices:
-        where.fail(key, f"must be one of {', '.join(map(repr, choices))}, got {_kind(value)}")
-    return enum(value)
-
-
 # ----------------------------------------------------------------------------- tables
 
 _TOP_KEYS = ("name", "description", "planning", "object")
-_ENUM_KEYS = {"objective": Objective, "regions": Regions, "after_goal": AfterGoal,
-              "solver": Solver}
-_PLANNING_KEYS = tuple(f.name for f in dataclasses.fields(Planning))
+_PLANNING_KEYS = Settings.KEYS
 _OBJECT_KEYS = tuple(f.name for f in dataclasses.fields(ObjectSpec))
 _CONTROL_KEYS = ("priority", "v_max", "v_min", "a_max")
 _SEGMENT_KEYS = ("line", "arc", "sweep", "arrive")
-# Sample steps must divide the control cycle; float steps like 0.1 / 0.01 need a tolerance.
-_MULTIPLE_TOL = 1e-9
 
 
-def _parse_planning(raw: dict, where: _Where) -> Planning:
+def _parse_planning(raw: dict, where: _Where) -> Settings:
     _check_keys(raw, _PLANNING_KEYS, where)
-    values: dict[str, Any] = {}
-    for key, value in raw.items():
-        if key in _ENUM_KEYS:
-            values[key] = _enum(value, _ENUM_KEYS[key], key, where)
-        else:
-            values[key] = _positive(value, key, where)
-    planning = Planning(**values)
-    ratio = planning.control_cycle / planning.sample_dt
-    if abs(ratio - round(ratio)) > _MULTIPLE_TOL * max(1.0, ratio) or round(ratio) < 1:
-        where.fail("control_cycle", f"must be an integer multiple of sample_dt "
-                   f"({planning.sample_dt}), got {planning.control_cycle}")
-    return planning
+    return Settings.parse(raw, where.fail)
 
 
 def _parse_object(raw: dict, index: int, source: str) -> ObjectSpec:
@@ -313,7 +241,7 @@ def _parse_object(raw: dict, index: int, source: str) -> ObjectSpec:
     _check_keys(raw, _OBJECT_KEYS, where)
     controllable = raw.get("controllable", False)
     if not isinstance(controllable, bool):
-        where.fail("controllable", f"must be true or false, got {_kind(controllable)}")
+        where.fail("controllable", f"must be true or false, got {describe(controllable)}")
     radius = _positive(_required(raw, "radius", where), "radius", where)
     speed = _positive(_required(raw, "speed", where), "speed", where)
     start_time = _number(raw.get("start_time", 0.0), "start_time", where)
@@ -328,7 +256,7 @@ def _parse_control(raw: dict, speed: float, where: _Where):
     """(priority, v_max, v_min, a_max) of a controllable object."""
     priority = _required(raw, "priority", where)
     if isinstance(priority, bool) or not isinstance(priority, int):
-        where.fail("priority", f"must be an integer, got {_kind(priority)}")
+        where.fail("priority", f"must be an integer, got {describe(priority)}")
     if priority < 1:
         where.fail("priority", f"must be >= 1, got {priority}")
     v_max = _positive(_required(raw, "v_max", where), "v_max", where)
@@ -393,14 +321,14 @@ def _parse_segment(table: dict, point: Point, key: str, where: _Where) -> Segmen
         if "sweep" in table:
             where.fail(f"{key}.sweep", "only for arc segments")
         end = _point(table["line"], f"{key}.line", where)
-        if math.dist(point, end) < _TINY:
+        if math.dist(point, end) < SAME_POINT:
             where.fail(f"{key}.line", f"zero-length line: ends where it starts {list(point)}")
         return Line(end, arrive)
     centre = _point(table["arc"], f"{key}.arc", where)
     sweep = _number(_required(table, "sweep", where, prefix=f"{key}."), f"{key}.sweep", where)
     if sweep == 0 or abs(sweep) > 360:
         where.fail(f"{key}.sweep", f"must be non-zero and within [-360, 360] degrees, got {sweep}")
-    if math.dist(point, centre) < _TINY:
+    if math.dist(point, centre) < SAME_POINT:
         where.fail(f"{key}.arc", f"zero-radius arc: centre {list(centre)} is the segment's start")
     return Arc(centre, sweep, arrive)
 

@@ -6,8 +6,8 @@ cone reachability (``planning.reach``), the Eikonal front from the goal
 (``planning.eikonal``), the backward trace (``planning.trace``), the acceleration-limited
 profile (``planning.profile``) and the continuous-time check against the exact geometry
 (``check.verify``). A result that fails the check is never reported: the planner retries
-with more clearance, a gentler profile and a finer grid, and otherwise reports the object
-infeasible with the reason.
+with a front that keeps away from the regions, a gentler profile and a finer grid, and
+otherwise reports the object infeasible with the reason.
 """
 
 from __future__ import annotations
@@ -22,20 +22,22 @@ import numpy as np
 from tigrid import runtime
 from tigrid._version import __version__
 from tigrid.check.verify import check_object, object_motion
-from tigrid.errors import ScenarioError
+from tigrid.errors import PlanningError, ScenarioError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
-from tigrid.model.plan import ObjectPlan, Plan, Samples, Status
+from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
+from tigrid.model.settings import Settings
 from tigrid.planning import eikonal, reach
 from tigrid.planning.profile import Limits, Profile, constant, join, samples, track
-from tigrid.planning.stg import STG, build_stg, default_ds, default_horizon
+from tigrid.planning.stg import STG, build_stg, object_grid
 from tigrid.planning.trace import trace
+from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
-# Retry schedule: (ds divisor, clearance in cells, preview divisor). The first attempt is
-# the paper's method as it stands; the later ones keep the speed path further from the
-# regions (fast marching square: the front slows down near them) and track it more tightly.
+# Retry schedule: (ds divisor, slow-down cells, preview divisor). The first attempt is the
+# paper's method as it stands; the later ones keep the speed path further from the regions
+# (fast marching square: the front slows down near them) and track it more tightly.
 _ATTEMPTS = ((1, 0, 1), (1, 0, 4), (1, 4, 2), (1, 4, 8), (1, 10, 4), (2, 8, 4), (2, 16, 8))
 
 
@@ -56,11 +58,10 @@ class Leg:
         The front's source: the goal cell ``(k, m)`` or a mask of goal cells.
     solver : str
         The Eikonal solver that produced ``T``.
-    clearance : float
-        Cells within which the front slowed down near forbidden cells (0: the plain
-        binary speed of the paper), in the accepted attempt.
     speed : ndarray, shape ``stg.shape``
         The front's speed the solver was given: 0 outside the domain, at most 1 inside.
+    grid : LegGrid
+        What the plan file records of the leg's grid.
     """
 
     stg: STG
@@ -68,8 +69,8 @@ class Leg:
     speed_path: np.ndarray
     source: tuple[int, int] | np.ndarray
     solver: str
-    clearance: float
     speed: np.ndarray
+    grid: LegGrid
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,33 +91,6 @@ class Planned:
 
 
 @dataclass(frozen=True)
-class Settings:
-    """Effective planning settings of one run (scenario values with overrides applied)."""
-
-    objective: Objective
-    regions: Regions
-    solver: Solver
-    ds: float | None
-    horizon: float | None
-    control_cycle: float
-    sample_dt: float
-
-    def as_dict(self, scenario: Scenario) -> dict:
-        """The plan file's ``settings``."""
-        return {
-            "objective": self.objective.value,
-            "regions": self.regions.value,
-            "solver": self.solver.value,
-            "after_goal": scenario.planning.after_goal.value,
-            "ds": self.ds,
-            "horizon": self.horizon,
-            "control_cycle": self.control_cycle,
-            "sample_dt": self.sample_dt,
-            **runtime.settings(),
-        }
-
-
-@dataclass(frozen=True)
 class _Checked:
     """A profile's plan-file samples, its min clearance and what is wrong with it (or None)."""
 
@@ -131,33 +105,28 @@ class _Blocked(Exception):
 
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
-         ds: float | None = None) -> Planned:
+         ds: float | None = None, horizon: float | None = None) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
     ----------
     scenario : Scenario
         A loaded scenario.
-    solver, objective, regions, ds
-        Override the scenario's ``[planning]`` values.
+    solver, objective, regions, ds, horizon
+        Override the scenario's ``[planning]`` values (:meth:`Settings.override`; a bad
+        value raises ScenarioError).
 
     Returns
     -------
     Planned
-        The plan (one entry per scenario object, in scenario order; ``timings`` in seconds
+        The plan (one entry per scenario object, in scenario order; ``settings`` as used;
+        ``timings`` in seconds
         (``warmup_s``: Taichi's start-up and JIT compilation for new grid shapes, kept
         apart from the planning stages and from ``total_s``) and each object's legs.
     """
-    p = scenario.planning
-    settings = Settings(
-        objective=Objective(objective) if objective else p.objective,
-        regions=Regions(regions) if regions else p.regions,
-        solver=Solver(solver) if solver else p.solver,
-        ds=ds if ds is not None else p.ds,
-        horizon=p.horizon, control_cycle=p.control_cycle, sample_dt=p.sample_dt,
-    )
-    if settings.ds is not None and not settings.ds > 0:
-        raise ValueError(f"ds must be > 0, got {settings.ds}")
+    settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
+                                          objective=objective, regions=regions, ds=ds,
+                                          horizon=horizon)
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
     runtime.ensure_init()
@@ -171,8 +140,8 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
                                                            timings).run()
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
-    result = Plan(scenario.name, __version__, settings.as_dict(scenario), objects,
-                  {key: round(value, 6) for key, value in timings.items()})
+    result = Plan(scenario.name, __version__, settings, objects,
+                  {key: round(value, 6) for key, value in timings.items()}, runtime.settings())
     return Planned(result, legs)
 
 
@@ -198,14 +167,11 @@ class _ObjectPlanner:
         self.path: Route = path_of(obj)
         self.limits = Limits(obj.v_min, obj.v_max, obj.a_max)
         self.desired = desired_arrival(obj)
-        radii = [obj.radius] + [o.radius for o in obstacles]
-        self.ds = settings.ds or default_ds(self.path.length, min(radii))
-        horizon = settings.horizon or default_horizon(
-            self.path.length, obj.speed, obj.start_time, self.desired, obstacles)
-        self.t_limit = obj.start_time + horizon
+        self.grid = object_grid(settings, obj, obstacles)
+        self.t_limit = obj.start_time + self.grid.horizon
         self.preview = max(5 * settings.control_cycle, (obj.v_max - obj.v_min) / obj.a_max)
         self.legs = [(s_end, arrive) for s_end, arrive in self.path.subtasks
-                     if s_end < self.path.length - 1e-9]
+                     if s_end < self.path.length - SAME_POINT]
         self.legs.append((self.path.length, self.desired))
 
     def run(self) -> tuple[ObjectPlan, tuple[Leg, ...]]:
@@ -215,10 +181,11 @@ class _ObjectPlanner:
         if nominal_check and nominal_check.problem is None:
             return self._result(Status.UNCHANGED, None, nominal_check, [])
         reason = None
-        for divisor, ramp, preview_divisor in _ATTEMPTS:
+        for divisor, slowdown, preview_divisor in _ATTEMPTS:
             preview = max(2 * self.settings.control_cycle, self.preview / preview_divisor)
             try:
-                profile, legs = self._attempt(self.ds / divisor, ramp * divisor, preview)
+                profile, legs = self._attempt(self.grid.ds / divisor, slowdown * divisor,
+                                              preview)
             except _Blocked as blocked:
                 reason = reason or str(blocked)
                 continue
@@ -230,17 +197,18 @@ class _ObjectPlanner:
 
     # -- one attempt -------------------------------------------------------------------------
 
-    def _attempt(self, ds: float, clearance: float, preview: float) -> tuple[Profile, list[Leg]]:
+    def _attempt(self, ds: float, slowdown_cells: float,
+                 preview: float) -> tuple[Profile, list[Leg]]:
         t_a, s_a, v_a = self.obj.start_time, 0.0, self.obj.speed
         profiles, legs = [], []
         for s_end, desired in self.legs:
-            if s_end - s_a < 1e-9:
+            if s_end - s_a < SAME_POINT:
                 # The last cycle of the previous leg already passed this subtask's end.
                 profiles[-1] = profiles[-1].ending_at(s_end)
                 t_a, s_a, v_a = (float(profiles[-1].t[-1]), float(profiles[-1].s[-1]),
                                  float(profiles[-1].v[-1]))
                 continue
-            leg = self._leg(s_a, s_end, t_a, desired, ds, clearance)
+            leg = self._leg(s_a, s_end, t_a, desired, ds, slowdown_cells)
             clock = time.perf_counter()
             profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
                             cycle=self.settings.control_cycle, preview=preview, s_end=s_end,
@@ -255,7 +223,7 @@ class _ObjectPlanner:
         return join(profiles), legs
 
     def _leg(self, s_a: float, s_b: float, t_a: float, desired: float, ds: float,
-             clearance: float) -> Leg:
+             slowdown_cells: float) -> Leg:
         if t_a >= self.t_limit:
             raise _Blocked(f"subtask ending at s={s_b:g} starts after the horizon "
                            f"(t={self.t_limit:g} s)")
@@ -264,9 +232,10 @@ class _ObjectPlanner:
             stg = build_stg(self.path, self.obj.radius, self.obj.speed, self.obj.v_min,
                             self.obj.v_max, self.obstacles, s_range=(s_a, s_b), t0=t_a,
                             horizon=self.t_limit - t_a, ds=ds, regions=self.settings.regions)
-        except ScenarioError as exc:
-            raise ScenarioError(f"{self.scenario.source}: object '{self.obj.name}': {exc}") \
-                from None
+        except PlanningError as exc:
+            raise ScenarioError(f"{self.scenario.source}: [planning]: key 'regions': "
+                                f"'{self.settings.regions.value}' cannot plan object "
+                                f"'{self.obj.name}': {exc}") from None
         free = ~stg.forbidden
         if not free[0, 0]:
             raise _Blocked(self._describe_block(stg, 0, 0, "the start"))
@@ -283,7 +252,7 @@ class _ObjectPlanner:
 
         self.timings["warmup_s"] += eikonal.warm_up(stg.shape, self.settings.solver.value)
         clock = time.perf_counter()
-        speed = self._speed(stg, domain, clearance)
+        speed = self._speed(stg, domain, slowdown_cells)
         T = eikonal.solve(speed, source, stg.spacing, solver=self.settings.solver.value)
         self.timings["solve_s"] += time.perf_counter() - clock
         if not np.isfinite(T[0, 0]):
@@ -297,12 +266,16 @@ class _ObjectPlanner:
             raise _Blocked(f"the speed path found no way on from s={s_a:g} at t={t_a:g} s")
         speed_path = np.column_stack([stg.s[0] + cells[:, 0] * stg.ds,
                                       stg.t[0] + cells[:, 1] * stg.dt])
-        return Leg(stg, T, speed_path, source, self.settings.solver.value, clearance, speed)
+        grid = LegGrid(s0=float(stg.s[0]), s1=float(stg.s[-1]), t0=float(stg.t[0]), ds=stg.ds,
+                       dt=stg.dt, horizon=float(stg.t[-1] - stg.t[0]), n_s=stg.shape[0],
+                       n_t=stg.shape[1], solver=self.settings.solver,
+                       slowdown_cells=float(slowdown_cells))
+        return Leg(stg, T, speed_path, source, self.settings.solver.value, speed, grid)
 
     def _goal_cell(self, stg: STG, reachable: np.ndarray, desired: float, s_b: float) -> int:
         """The goal-line cell the front starts from: the reachable one nearest the desired
         arrival (on_time) or the earliest reachable one (earliest)."""
-        if self.scenario.planning.after_goal is AfterGoal.STAY and s_b >= self.path.length:
+        if self.settings.after_goal is AfterGoal.STAY and s_b >= self.path.length:
             # The object stays at its goal: it may arrive only where the goal stays free.
             later = np.logical_or.accumulate(stg.forbidden[-1][::-1])[::-1]
             if not (reachable & ~later).any():
@@ -318,14 +291,14 @@ class _ObjectPlanner:
         wanted = (desired - stg.t[0]) / stg.dt
         return int(cells[np.argmin(np.abs(cells - wanted))])
 
-    def _speed(self, stg: STG, domain: np.ndarray, clearance: float) -> np.ndarray:
-        """The front's speed: 1 in the domain, 0 outside, and with ``clearance`` > 0 slower
-        within that many cells of a forbidden one (speed = distance / clearance)."""
+    def _speed(self, stg: STG, domain: np.ndarray, slowdown_cells: float) -> np.ndarray:
+        """The front's speed: 1 in the domain, 0 outside, and with ``slowdown_cells`` > 0
+        slower within that many cells of a forbidden one (speed = distance / slowdown_cells)."""
         speed = domain.astype(float)
-        if clearance > 0 and stg.forbidden.any():
+        if slowdown_cells > 0 and stg.forbidden.any():
             distance = eikonal.solve(np.ones(stg.shape), stg.forbidden, (1.0, 1.0),
                                      solver=self.settings.solver.value)
-            speed *= np.minimum(distance / clearance, 1.0)
+            speed *= np.minimum(distance / slowdown_cells, 1.0)
         return speed
 
     # -- checking ----------------------------------------------------------------------------
@@ -334,14 +307,14 @@ class _ObjectPlanner:
         if self.settings.objective is not Objective.ON_TIME:
             return False
         ends = list(self.path.subtasks) + [(self.path.length, self.desired)]
-        return all(abs(self.obj.start_time + s / self.obj.speed - arrive) < 1e-6
+        return all(abs(self.obj.start_time + s / self.obj.speed - arrive) < NOMINAL_TIME
                    for s, arrive in ends)
 
     def _check(self, profile: Profile) -> _Checked:
         """Sample ``profile`` and check it against the limits and every obstacle."""
         clock = time.perf_counter()
         sampled = samples(profile, self.path, self.obj.start_time, self.settings.sample_dt)
-        mine = object_motion(self.obj, sampled, self.scenario.planning.after_goal)
+        mine = object_motion(self.obj, sampled, self.settings.after_goal)
         found, clearance = check_object(self.obj, sampled, mine, self.obstacles,
                                         self.settings.sample_dt)
         problem = None
@@ -379,5 +352,6 @@ class _ObjectPlanner:
     def _result(self, status: Status, reason: str | None, checked: _Checked,
                 legs: list[Leg]) -> tuple[ObjectPlan, tuple[Leg, ...]]:
         return ObjectPlan(self.obj.name, True, self.obj.priority, status, reason, self.desired,
-                          float(checked.samples.t[-1]), checked.clearance,
-                          checked.samples), tuple(legs)
+                          float(checked.samples.t[-1]), checked.clearance, checked.samples,
+                          grid=self.grid, leg_grids=tuple(leg.grid for leg in legs)), \
+            tuple(legs)

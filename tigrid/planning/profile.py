@@ -21,6 +21,7 @@ import numpy as np
 
 from tigrid.model.geometry import Route
 from tigrid.model.plan import Samples
+from tigrid.tolerances import COUNT, CREEP_RTOL, SAME_TIME
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ def track(speed_path: np.ndarray, *, t0: float, v_start: float, limits: Limits, 
     v_last = v_start
     if window > 0:
         v_last = (ref_s[-1] - np.interp(ref_t[-1] - window, ref_t, ref_s)) / window
-    v_last = float(np.clip(v_last, max(limits.v_min, 1e-9 * limits.v_max), limits.v_max))
+    v_last = float(np.clip(v_last, max(limits.v_min, CREEP_RTOL * limits.v_max), limits.v_max))
 
     def reference(t: float) -> float:
         if t >= ref_t[-1]:
@@ -121,7 +122,7 @@ def track(speed_path: np.ndarray, *, t0: float, v_start: float, limits: Limits, 
 def constant(t0: float, s0: float, speed: float, s_end: float, cycle: float) -> Profile:
     """The nominal profile: constant ``speed`` from ``(s0, t0)`` to ``s_end``."""
     arrival = t0 + (s_end - s0) / speed
-    n = max(1, int(np.ceil((arrival - t0) / cycle - 1e-9)))
+    n = max(1, int(np.ceil((arrival - t0) / cycle - COUNT)))
     t = t0 + cycle * np.arange(n + 1)
     return Profile(t, s0 + speed * (t - t0), np.full(n + 1, speed), np.zeros(n), arrival, s_end)
 
@@ -147,7 +148,7 @@ def samples(profile: Profile, path: Route, start_time: float,
     """
     per_cycle = round(float(np.mean(np.diff(profile.t))) / sample_dt)
     j = np.arange(int(np.floor((profile.arrival - start_time) / sample_dt)) + 1)
-    j = j[start_time + j * sample_dt < profile.arrival - 1e-9]
+    j = j[start_time + j * sample_dt < profile.arrival - SAME_TIME]
     # Index arithmetic, not a search over float knots: a sample on a cycle boundary must
     # take the acceleration of the cycle that follows it.
     n = np.append(np.minimum(j // per_cycle, profile.a.size - 1), profile.a.size - 1)

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tigrid.tolerances import SLOPE
+
 MAX_DS_CELLS = 4
 MAX_DT_CELLS = 8
 
@@ -39,7 +41,7 @@ def steps(free: np.ndarray, cone: tuple[float, float]) -> list[Step]:
     # A step longer than the grid goes nowhere.
     for c in range(1, min(MAX_DS_CELLS, n_s - 1) + 1):
         for d in range(1, min(MAX_DT_CELLS, n_t - 1) + 1):
-            if math.gcd(c, d) == 1 and slope_min - 1e-12 <= d / c <= slope_max + 1e-12:
+            if math.gcd(c, d) == 1 and slope_min - SLOPE <= d / c <= slope_max + SLOPE:
                 cells = _segment_cells(c, d)
                 found.append(Step(c, d, cells, _all_free(free, c, d, cells)))
     return found

@@ -14,16 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.errors import ScenarioError
+from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
-from tigrid.model.scenario import AfterGoal, Regions, Scenario
+from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
+from tigrid.model.settings import ObjectGrid, Settings
+from tigrid.tolerances import COUNT, PARALLEL
 
-# Rounding slack when counting how many grid steps fit into a length or a horizon.
-_COUNT_TOL = 1e-9
 # Distance matrices are built this many elements at a time (rows x present columns).
 _CHUNK_ELEMENTS = 1 << 21
-# Cells spanning a path at the default resolution.
-_DEFAULT_CELLS = 400
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,20 +108,20 @@ def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
     in the rectangle ``|s - s_c| <= MFD(i,j)/2``, ``|s_j(t) - sigma_c| <= MFD(j,i)/2`` with j
     present (at constant speed the latter is ``|t - t_c| <= FTI(i,j)/2``). Paths whose
     segments do not intersect give no region; parallel or collinear paths (csc a infinite)
-    fall back to the exact region for that pair. Curved paths raise ScenarioError.
+    fall back to the exact region for that pair. Curved paths raise PlanningError.
     """
     s0, s1 = (0.0, path.length) if s_range is None else map(float, s_range)
     for value, what in ((ds, "ds"), (horizon, "horizon"), (v0, "v0"), (v_max, "v_max")):
         if not value > 0:
             raise ValueError(f"build_stg: {what} must be > 0, got {value}")
-    if not 0.0 <= s0 < s1 <= path.length + _COUNT_TOL:
+    if not 0.0 <= s0 < s1 <= path.length + COUNT:
         raise ValueError(f"build_stg: s_range must satisfy 0 <= s0 < s1 <= {path.length}, "
                          f"got ({s0}, {s1})")
-    n_cells = max(1, math.ceil((s1 - s0) / ds - _COUNT_TOL))
+    n_cells = max(1, math.ceil((s1 - s0) / ds - COUNT))
     s = np.linspace(s0, s1, n_cells + 1)
     ds = (s1 - s0) / n_cells
     dt = ds / v0
-    t = t0 + dt * np.arange(math.ceil(horizon / dt - _COUNT_TOL) + 1)
+    t = t0 + dt * np.arange(math.ceil(horizon / dt - COUNT) + 1)
     if regions is Regions.PAPER:
         forbidden, owner = _paper_regions(path, radius, s, t, ds, dt, obstacles)
     else:
@@ -174,13 +172,13 @@ def _paper_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
                    dt: float, obstacles: Sequence[Motion]):
     """Eqs. 1-3 rectangles (see build_stg); the first obstacle owns overlapping cells."""
     if not path.is_straight():
-        raise ScenarioError("regions 'paper': the dominant object's path is curved and the "
-                            "paper gives no MFD formula for it; use regions = \"exact\"")
+        raise PlanningError("the path is curved and the paper gives no MFD formula for it; "
+                            "use regions = \"exact\"")
     owner = np.full((s.size, t.size), -1, dtype=np.int16)
     for j, obs in enumerate(obstacles):
         if not obs.path.is_straight():
-            raise ScenarioError(f"regions 'paper': object '{obs.name}' has a curved path and "
-                                "the paper gives no MFD formula for it; use regions = \"exact\"")
+            raise PlanningError(f"object '{obs.name}' has a curved path and the paper gives no "
+                                "MFD formula for it; use regions = \"exact\"")
         rect = _paper_rectangle(path, radius, obs, s, t)
         if rect is None:  # parallel paths: no crossing angle, use the true region
             rect, _ = _exact_regions(path, radius, s, t, ds, dt, [obs])
@@ -192,7 +190,7 @@ def _paper_rectangle(path: Route, radius: float, obs: Motion, s: np.ndarray, t: 
     """Cells inside the Eqs. 1-3 rectangle of one obstacle; None for parallel paths."""
     e_i, e_j = _unit(path.heading(0.0)), _unit(obs.path.heading(0.0))
     cross = _cross(e_i, e_j)
-    if abs(cross) < 1e-9:
+    if abs(cross) < PARALLEL:
         return None
     w = np.asarray(obs.path.start) - path.start
     s_c = _cross(w, e_j) / cross        # crossing point along i's path
@@ -217,27 +215,12 @@ def _cross(u: np.ndarray, v: np.ndarray) -> float:
     return float(u[0] * v[1] - u[1] * v[0])
 
 
-def default_ds(path_length: float, min_radius: float | None = None) -> float:
-    """Default cell length: ``path_length / 400``, but no more than ``min_radius / 2``.
-
-    About 400 cells span the path, and the smallest disk is at least two cells across, so
-    every forbidden region spans several cells.
-    """
-    ds = path_length / _DEFAULT_CELLS
-    return ds if min_radius is None else min(ds, 0.5 * min_radius)
-
-
-def default_horizon(path_length: float, v0: float, t0: float, t_desired: float,
-                    obstacles: Sequence[Motion] = ()) -> float:
-    """Default time span of an STG from t0, seconds.
-
-    ``max(2 (t_desired - t0), t_last - t0 + L / v0, 2 L / v0)`` with t_last the latest
-    arrival of any obstacle: long enough to aim at the desired arrival with slack, and to
-    wait until every obstacle has gone and still cover the path at nominal speed.
-    """
-    nominal = path_length / v0
-    t_last = max((o.t_end for o in obstacles), default=t0)
-    return max(2.0 * (t_desired - t0), t_last - t0 + nominal, 2.0 * nominal)
+def object_grid(settings: Settings, obj: ObjectSpec, obstacles: Sequence[Motion]) -> ObjectGrid:
+    """The resolution of ``obj``'s STG among ``obstacles`` (:meth:`Settings.grid`)."""
+    return settings.grid(
+        length=path_of(obj).length, speed=obj.speed, start_time=obj.start_time,
+        desired=desired_arrival(obj), min_radius=min([obj.radius] + [o.radius for o in obstacles]),
+        t_last=max((o.t_end for o in obstacles), default=obj.start_time))
 
 
 def object_stg(scenario: Scenario, name: str, *, n_s: int | None = None,
@@ -251,19 +234,12 @@ def object_stg(scenario: Scenario, name: str, *, n_s: int | None = None,
     obj = scenario.object(name)
     if not obj.controllable:
         raise ValueError(f"object_stg: object {name!r} is not controllable")
-    after = scenario.planning.after_goal
-    obstacles = [nominal_motion(o, after) for o in scenario.avoided_by(obj)]
+    settings = scenario.planning
+    obstacles = [nominal_motion(o, settings.after_goal) for o in scenario.avoided_by(obj)]
     path = path_of(obj)
-    if n_s is not None:
-        ds = path.length / (n_s - 1)
-    else:
-        min_radius = min([obj.radius] + [o.radius for o in obstacles])
-        ds = scenario.planning.ds or default_ds(path.length, min_radius)
-    if n_t is not None:
-        horizon = (n_t - 1) * ds / obj.speed
-    else:
-        horizon = scenario.planning.horizon or default_horizon(
-            path.length, obj.speed, obj.start_time, desired_arrival(obj), obstacles)
+    grid = object_grid(settings, obj, obstacles)
+    ds = path.length / (n_s - 1) if n_s is not None else grid.ds
+    horizon = (n_t - 1) * ds / obj.speed if n_t is not None else grid.horizon
     return build_stg(path, obj.radius, obj.speed, obj.v_min, obj.v_max, obstacles,
                      t0=obj.start_time, horizon=horizon, ds=ds,
-                     regions=Regions(regions or scenario.planning.regions))
+                     regions=Regions(regions or settings.regions))

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from tigrid.planning.reach import MAX_DS_CELLS, MAX_DT_CELLS
+from tigrid.tolerances import COUNT, SLOPE
 
 _STEP = 0.5          # cells per trace step
 _PROBE = 0.25        # cells between the points that check a step's segment
@@ -66,7 +67,7 @@ class _Tracer:
         x, y = 0.0, 0.0
         points = [(x, y)]
         for _ in range(8 * (self.n_s + self.n_t)):
-            if x >= self.x_end - 1e-9:
+            if x >= self.x_end - COUNT:
                 break
             nxt = self._gradient_step(x, y) or self._fan_step(x, y) or self._lattice_step(x, y)
             if nxt is None:
@@ -102,11 +103,11 @@ class _Tracer:
 
     def _lattice_step(self, x, y):
         best, best_cost = None, math.inf
-        k0 = math.floor(x + 1e-9)
+        k0 = math.floor(x + COUNT)
         for k in range(k0 + 1, min(k0 + MAX_DS_CELLS, self.n_s - 1) + 1):
             dx = k - x
-            m_lo = math.ceil(y + self.slope_min * dx - 1e-9)
-            m_hi = min(math.floor(y + min(self.slope_max * dx, MAX_DT_CELLS * dx) + 1e-9),
+            m_lo = math.ceil(y + self.slope_min * dx - COUNT)
+            m_hi = min(math.floor(y + min(self.slope_max * dx, MAX_DT_CELLS * dx) + COUNT),
                        self.n_t - 1)
             for m in range(max(m_lo, 0), m_hi + 1):
                 cost = self.T[k, m] + math.hypot(dx, m - y)
@@ -123,7 +124,7 @@ class _Tracer:
     def _advance(self, x, y, angle):
         dx, dy = math.cos(angle), math.sin(angle)
         length = _STEP
-        if dx > 1e-12 and x + length * dx > self.x_end:
+        if dx > SLOPE and x + length * dx > self.x_end:
             length = (self.x_end - x) / dx
         return (min(x + length * dx, self.x_end), y + length * dy)
 
@@ -158,7 +159,7 @@ class _Tracer:
 
     def _score(self, x, y):
         """T at a candidate point; reaching the goal line beats every other step."""
-        return -math.inf if x >= self.x_end - 1e-9 else self._value(x, y)
+        return -math.inf if x >= self.x_end - COUNT else self._value(x, y)
 
     def _value(self, x, y):
         """Bilinear T over the corners inside the domain (inf when there are none)."""

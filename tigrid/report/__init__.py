@@ -116,7 +116,7 @@ def collect(result: Run) -> dict[str, Any]:
         "plan": plan,
         "plan_file": result.plan_file,
         "from_file": from_file,
-        "settings": plan.settings,
+        "settings": plan.settings_dict(),
         "generated": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "tigrid_version": __version__,
         "workspace": Markup(workspace_svg(actors, conflicts)),
@@ -262,7 +262,7 @@ _TIMING_LABELS = (("stg_s", "STG"), ("solve_s", "Eikonal solve"), ("trace_s", "t
 def timings_table(result: Run) -> pd.DataFrame:
     """The planner's stage timings, then the orchestration's, in pipeline order."""
     planned = result.background
-    solver = planned.settings.get("solver", "")
+    solver = planned.settings.solver.value if planned.settings else ""
     where = "fresh plan (background)" if result.from_file else "planning"
     rows = []
     known = dict(_TIMING_LABELS)

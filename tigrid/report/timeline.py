@@ -13,6 +13,7 @@ from html import escape
 import numpy as np
 
 from tigrid.model.geometry import Motion
+from tigrid.tolerances import SAME_TIME
 
 N_FRAMES = 400
 
@@ -141,7 +142,7 @@ def frame_times(actors: list[Actor], n: int = N_FRAMES) -> np.ndarray:
     """``n`` frame times from the first appearance to the last arrival."""
     t0 = min(a.motion.t_start for a in actors)
     t1 = max(a.motion.t_end for a in actors)
-    return np.linspace(t0, max(t1, t0 + 1e-9), n)
+    return np.linspace(t0, max(t1, t0 + SAME_TIME), n)
 
 
 def timeline_data(actors: list[Actor], frames: np.ndarray, markers: list[dict]) -> dict:

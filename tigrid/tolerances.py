@@ -1,0 +1,55 @@
+"""Every numerical tolerance of tigrid, in one place, each with what it absorbs.
+
+They are floating-point slack, never slack in the model: a cell, a limit or a distance
+is never enlarged by one of them beyond rounding. Absolute ones are in the units named;
+``*_RTOL`` are relative to the scale given where they are used.
+"""
+
+# Points closer than this (length units) are the same point: zero-length lines and
+# zero-radius arcs in a scenario, a subtask end that coincides with the path's end.
+SAME_POINT = 1e-9
+
+# Unit direction vectors whose components differ by less than this are parallel
+# (``Route.is_straight``); as a cross product of unit vectors, the paper's crossing
+# angle below which two paths count as parallel (sin a, no unit).
+PARALLEL = 1e-9
+
+# Rounding slack when counting how many whole steps fit into a float span (grid cells in
+# a length or a horizon, control cycles in a duration, samples per cycle, lattice
+# indices of a traced point): 3.0000000001 steps are 3, not 4.
+COUNT = 1e-9
+
+# Two times closer than this (seconds) are the same instant: a sample that would fall on
+# the arrival, an empty frame span.
+SAME_TIME = 1e-9
+
+# A lattice step's slope is inside the velocity cone when within this of its edges
+# (normalised dt'/ds; the cone edges are ratios of speeds, computed in floating point);
+# a traced step whose unit direction has a smaller s component does not move along s.
+SLOPE = 1e-12
+
+# A speed reference that would stand still past its end goes on at this fraction of v_max
+# instead, so that a preview of it still leads to the goal (planning.profile).
+CREEP_RTOL = 1e-9
+
+# A desired arrival within this many seconds of the nominal one is the nominal one: the
+# planner then keeps the nominal motion when it is safe (arrive times are typed decimals,
+# nominal ones are length / speed).
+NOMINAL_TIME = 1e-6
+
+# Touching is not a collision ("closer than R_i + R_j"): a clearance down to -CONTACT
+# (length units) is contact; the verifier's interval bounds stop refining at it.
+CONTACT = 1e-9
+
+# Speed and acceleration limits hold up to this relative excess (the profile's v and a
+# are computed from each other in floating point).
+LIMIT_RTOL = 1e-9
+
+# A plan file's samples match the scenario (start, goal, path, s and v consistent with
+# constant acceleration) within this, relative to the path length or the speed: plan
+# files store decimals that other tools may have rounded.
+SAMPLE_RTOL = 1e-6
+
+# Two plans are the same when samples, arrivals and speeds agree within this, relative
+# to their scale (the report's comparison of a plan file with a fresh plan).
+SAME_PLAN_RTOL = 1e-6
