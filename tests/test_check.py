@@ -90,7 +90,7 @@ def test_check_prints_tables(scenarios_dir, capsys):
     assert main(["check", str(scenarios_dir / "paper_example2.toml")]) == 0
     out = capsys.readouterr().out
     assert "3 nominal conflicts" in out
-    assert "object1 x object3" in out and "(60.0, 110.0)" in out
+    assert "object1 × object3" in out and "(60.0, 110.0)" in out
 
 
 def test_check_json(scenarios_dir, capsys):

@@ -18,7 +18,7 @@ import pandas as pd
 from tigrid._version import __version__
 from tigrid.check.conflicts import Conflict, nominal_conflicts
 from tigrid.errors import PlanFileError, ScenarioError
-from tigrid.files import check_writable
+from tigrid.files import check_writable, write_atomic
 from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
 
@@ -80,6 +80,14 @@ def build_parser() -> argparse.ArgumentParser:
                              "planning now")
     _add_runtime_options(report)
     report.set_defaults(func=_cmd_report)
+
+    export = sub.add_parser("export", help="write a plan's samples as CSV or JSON rows")
+    export.add_argument("plan", help="plan JSON file")
+    export.add_argument("--format", choices=["csv", "json"], default="csv",
+                        help="csv (default) or json: one row per sample per object")
+    export.add_argument("-o", "--output", metavar="FILE",
+                        help="file to write (atomically); default: standard output")
+    export.set_defaults(func=_cmd_export)
 
     scale = sub.add_parser("scale", help="time the relaxation against fast marching by grid size")
     scale.add_argument("--sizes", type=_int_list, default="256,512,1024",
@@ -215,32 +223,59 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     result = pipeline.run(scenario, solver=args.solver, objective=args.objective,
                           regions=args.regions, ds=args.ds, verify=False, details=False).plan
     result.write(args.output)
+    _warn_fallback()
     if args.json:
         print(result.to_json())
     else:
-        print(f"scenario {scenario.name!r}: plan written to {args.output}")
-        print()
-        print(plan_table(result).to_string(index=False))
-        for obj in result.infeasible:
-            print(f"{obj.name}: infeasible: {obj.reason}")
-        print()
-        print("timings: " + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in result.timings.items()))
+        _print_plan(result, [("plan", args.output)])
     return EXIT_INFEASIBLE if result.infeasible else 0
+
+
+def _print_plan(plan, written: list[tuple[str, object]]) -> None:
+    """The plan's table, every infeasible object's reason, the stage timings, then what
+    was written where (``plan`` and ``report`` print the same)."""
+    print(f"scenario {plan.scenario!r}")
+    print()
+    print(plan_table(plan).to_string(index=False))
+    for obj in plan.infeasible:
+        print(f"{obj.name}: infeasible: {obj.reason}")
+    print()
+    print(timings_line(plan.timings))
+    for what, path in written:
+        print(f"{what} written to {path}")
+
+
+def timings_line(timings: dict[str, float]) -> str:
+    """The planner's stage timings in pipeline order, milliseconds."""
+    from tigrid.pipeline import STAGE_LABELS, ordered_stages
+
+    parts = [f"{STAGE_LABELS.get(key, key.removesuffix('_s'))} {value * 1e3:.0f}"
+             for key, value in ordered_stages(timings).items()]
+    return "stage timings [ms]: " + ", ".join(parts)
+
+
+def _warn_fallback() -> None:
+    from tigrid import runtime
+
+    message = runtime.fallback_warning()
+    if message:
+        print(f"tigrid: warning: {message}", file=sys.stderr)
 
 
 def plan_table(result) -> pd.DataFrame:
     """One row per object: status, arrivals, delay, max |a|, speed deviation, clearance."""
+    units = result.units
     rows = []
     for obj in result.objects:
         rows.append({
             "object": obj.name,
             "status": obj.status.value,
-            "desired_s": f"{obj.desired_arrival:.2f}",
-            "arrival_s": f"{obj.arrival:.2f}",
-            "delay_s": f"{obj.delay:+.2f}",
-            "max_|a|": f"{obj.max_abs_a:.2f}",
-            "int|v-v0|dt": f"{obj.speed_deviation:.2f}",
-            "min_clearance": "-" if not math.isfinite(obj.min_clearance)
+            "desired arrival [s]": f"{obj.desired_arrival:.2f}",
+            "arrival [s]": f"{obj.arrival:.2f}",
+            "delay [s]": f"{obj.delay:+.2f}",
+            f"max |a| [{units.acceleration}]": f"{obj.max_abs_a:.2f}",
+            f"speed deviation [{units.length}]": f"{obj.speed_deviation:.2f}",
+            f"min clearance [{units.length}]": "-" if not math.isfinite(obj.min_clearance)
             else f"{obj.min_clearance:.3f}",
         })
     return pd.DataFrame(rows)
@@ -268,18 +303,43 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     _configure_runtime(args.arch, args.threads)
-    result = pipeline.run(scenario, plan_file=args.plan)
-    shown = result.plan
     out_dir = args.output or os.path.join("reports", scenario.name)
+    result = pipeline.run(scenario, plan_file=args.plan)
+    _warn_fallback()
+    shown = result.plan
     path = build_report(result, out_dir)
+    written = [("report", path)]
     if not args.plan:
         shown.write(path.parent / "plan.json")
-        print(plan_table(shown).to_string(index=False))
-        print(f"plan written to {path.parent / 'plan.json'}")
-    print(f"report written to {path}")
-    for obj in shown.infeasible:
-        print(f"{obj.name}: infeasible: {obj.reason}")
+        written.insert(0, ("plan", path.parent / "plan.json"))
+    _print_plan(shown, written)
     return EXIT_INFEASIBLE if shown.infeasible else 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from tigrid.model.plan import load_plan
+
+    plan = load_plan(args.plan)
+    if args.output:
+        check_writable(args.output)
+    table = plan.samples_table()
+    if args.format == "csv":
+        text = table.to_csv(index=False, lineterminator="\n")
+    else:
+        units = plan.units.columns()
+        head = {"scenario": plan.scenario, "units": plan.units.to_dict(),
+                "columns": {key: units[key] for key in table.columns if key in units}}
+        # One row per line: a diff or a line-oriented reader sees one sample per line.
+        rows = ",\n".join(json.dumps(row, allow_nan=False)
+                          for row in table.to_dict(orient="records"))
+        text = json.dumps(head)[:-1] + ', "rows": [\n' + rows + "\n]}\n"
+    if args.output:
+        write_atomic(args.output, text)
+        print(f"{len(table)} samples of {len(plan.objects)} objects written to {args.output}",
+              file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
 
 
 def _cmd_scale(args: argparse.Namespace) -> int:
@@ -325,19 +385,17 @@ def _cmd_check(args: argparse.Namespace) -> int:
     conflicts = nominal_conflicts(scenario)
     if args.json:
         print(json.dumps({"scenario": scenario.name, "source": scenario.source,
-                          "objects": objects, "conflicts": [_conflict_dict(c) for c in conflicts]},
-                         indent=2))
+                          "units": scenario.units.to_dict(), "objects": objects,
+                          "conflicts": [_conflict_dict(c) for c in conflicts]}, indent=2))
         return 0
     print(f"scenario {scenario.name!r} ({scenario.source}): {len(objects)} objects, "
           f"{len(conflicts)} nominal conflicts")
     print()
-    table = pd.DataFrame(objects)
-    # Obstacles have no priority; a NaN would turn the column into floats.
-    table["priority"] = ["-" if row["priority"] is None else row["priority"] for row in objects]
+    table = _object_table(objects, scenario.units)
     print(table.to_string(index=False, na_rep="-", float_format="{:.2f}".format))
     if conflicts:
         print()
-        print(_conflict_table(conflicts).to_string(index=False))
+        print(_conflict_table(conflicts, scenario.units).to_string(index=False))
     return 0
 
 
@@ -361,18 +419,37 @@ def _conflict_dict(c: Conflict) -> dict:
             "r_sum": c.r_sum}
 
 
-def _conflict_table(conflicts: list[Conflict]) -> pd.DataFrame:
+def _object_table(objects: list[dict], units) -> pd.DataFrame:
+    length, time = units.length, units.time
+    return pd.DataFrame({
+        "name": [row["name"] for row in objects],
+        "controllable": ["yes" if row["controllable"] else "no" for row in objects],
+        # Obstacles have no priority; a NaN would turn the column into floats.
+        "priority": ["-" if row["priority"] is None else row["priority"] for row in objects],
+        f"radius [{length}]": [row["radius"] for row in objects],
+        f"speed [{units.speed}]": [row["speed"] for row in objects],
+        f"start time [{time}]": [row["start_time"] for row in objects],
+        f"path length [{length}]": [row["length"] for row in objects],
+        f"nominal arrival [{time}]": [row["nominal_arrival"] for row in objects],
+        f"desired arrival [{time}]": [math.nan if row["desired_arrival"] is None
+                                      else row["desired_arrival"] for row in objects],
+    })
+
+
+def _conflict_table(conflicts: list[Conflict], units) -> pd.DataFrame:
+    length = units.length
+
     def xy(p):
         return f"({p[0]:.1f}, {p[1]:.1f})"
 
     return pd.DataFrame({
-        "pair": [f"{c.a} x {c.b}" for c in conflicts],
-        "first_s": [f"{c.t_first:.2f}" for c in conflicts],
-        "last_s": [f"{c.t_last:.2f}" if math.isfinite(c.t_last) else "never ends"
-                   for c in conflicts],
-        "closest_s": [f"{c.t_closest:.2f}" for c in conflicts],
-        "where_a": [xy(c.pos_a) for c in conflicts],
-        "where_b": [xy(c.pos_b) for c in conflicts],
-        "distance": [f"{c.distance:.2f}" for c in conflicts],
-        "R_i+R_j": [f"{c.r_sum:.2f}" for c in conflicts],
+        "pair": [f"{c.a} × {c.b}" for c in conflicts],
+        "first overlap [s]": [f"{c.t_first:.2f}" for c in conflicts],
+        "last overlap [s]": [f"{c.t_last:.2f}" if math.isfinite(c.t_last) else "never ends"
+                             for c in conflicts],
+        "closest [s]": [f"{c.t_closest:.2f}" for c in conflicts],
+        f"first at (x, y) [{length}]": [xy(c.pos_a) for c in conflicts],
+        f"second at (x, y) [{length}]": [xy(c.pos_b) for c in conflicts],
+        f"distance [{length}]": [f"{c.distance:.2f}" for c in conflicts],
+        f"sum of radii [{length}]": [f"{c.r_sum:.2f}" for c in conflicts],
     })

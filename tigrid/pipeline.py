@@ -23,14 +23,18 @@ from tigrid.errors import PlanFileError
 from tigrid.model.geometry import path_of
 from tigrid.model.plan import Plan, Status, load_plan
 from tigrid.model.scenario import ObjectSpec, Scenario
-from tigrid.planning.planner import Leg, Planned, plan
+from tigrid.planning.planner import STAGES, Leg, Planned, plan
 from tigrid.planning.stg import STG, build_stg, object_grid
 from tigrid.tolerances import SAME_PLAN_RTOL
 
-__all__ = ["Agreement", "Closest", "Difference", "Run", "checked_objects",
-           "closest_approaches", "compare_plans", "load_plan_for", "run", "solver_agreement",
-           "whole_path_stg"]
+__all__ = ["STAGE_LABELS", "Agreement", "Closest", "Difference", "Run", "checked_objects",
+           "closest_approaches", "compare_plans", "load_plan_for", "ordered_stages", "run",
+           "solver_agreement", "whole_path_stg"]
 
+# What each planner stage is called on tables; ``STAGES`` is their order.
+STAGE_LABELS = {"warmup_s": "warm-up (not in total)", "stg_s": "STG", "solve_s": "Eikonal solve",
+                "trace_s": "trace", "profile_s": "profile", "verify_s": "verify",
+                "total_s": "total"}
 
 
 @dataclass(frozen=True)
@@ -209,6 +213,12 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
                agreement, plan_file, reference, differences)
 
 
+def ordered_stages(timings: Mapping[str, float]) -> dict[str, float]:
+    """The planner's stage timings in pipeline order, unknown keys (a newer file) last."""
+    known = [key for key in STAGES if key in timings]
+    return {key: timings[key] for key in known + [k for k in timings if k not in STAGES]}
+
+
 def load_plan_for(path: str | os.PathLike, scenario: Scenario) -> Plan:
     """Read a plan file, refusing one made for another scenario or missing an object."""
     source = str(path)
@@ -216,6 +226,10 @@ def load_plan_for(path: str | os.PathLike, scenario: Scenario) -> Plan:
     if loaded.scenario != scenario.name:
         raise PlanFileError(f"{source}: key 'scenario': the plan is for {loaded.scenario!r}, "
                             f"not {scenario.name!r} ({scenario.source})")
+    if loaded.units != scenario.units:
+        raise PlanFileError(f"{source}: key 'units': the plan's lengths are in "
+                            f"{loaded.units.length}, {scenario.source}'s in "
+                            f"{scenario.units.length}")
     names = {obj.name for obj in loaded.objects}
     missing = [spec.name for spec in scenario.objects if spec.name not in names]
     if missing:

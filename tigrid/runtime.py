@@ -18,25 +18,32 @@ import os
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
 ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
+_CPU_BACKENDS = {"x64": "cpu", "arm64": "cpu"}
 
 _requested: dict = {"arch": None, "threads": None}
 _active: dict | None = None  # the settings ti.init ran with; None before init
 
 
-def _check_arch(arch, what: str) -> str:
+def _where(source: str | None) -> str:
+    # The environment variable a value came from, or nothing for an argument.
+    return f"{source}: " if source else ""
+
+
+def _check_arch(arch, source: str | None = None) -> str:
     name = str(arch).strip().lower()
     if name not in ARCHS:
-        raise ValueError(f"{what}: unknown arch {arch!r}; valid: {', '.join(ARCHS)}")
+        raise ValueError(f"{_where(source)}unknown arch {arch!r}; valid: {', '.join(ARCHS)}")
     return name
 
 
-def _check_threads(threads, what: str) -> int:
+def _check_threads(threads, source: str | None = None) -> int:
     try:
         n = int(str(threads).strip()) if not isinstance(threads, int) else threads
     except ValueError:
-        raise ValueError(f"{what}: threads must be a positive integer, got {threads!r}") from None
+        raise ValueError(f"{_where(source)}threads must be a positive integer, "
+                         f"got {threads!r}") from None
     if isinstance(threads, bool) or n < 1:
-        raise ValueError(f"{what}: threads must be a positive integer, got {threads!r}")
+        raise ValueError(f"{_where(source)}threads must be a positive integer, got {threads!r}")
     return n
 
 
@@ -58,9 +65,9 @@ def configure(arch: str | None = None, threads: int | None = None) -> None:
     """
     new = dict(_requested)
     if arch is not None:
-        new["arch"] = _check_arch(arch, "arch")
+        new["arch"] = _check_arch(arch)
     if threads is not None:
-        new["threads"] = _check_threads(threads, "threads")
+        new["threads"] = _check_threads(threads)
     if _active is not None:
         for key in ("arch", "threads"):
             if new[key] is not None and new[key] != _active[key]:
@@ -98,7 +105,9 @@ def ensure_init() -> None:
             default_fp=ti.f64,
             default_ip=ti.i32,
             offline_cache=True,
-            log_level=ti.WARN,
+            # Taichi's own fallback warnings are several lines on stderr; tigrid says it in
+            # one (fallback_warning) and records the backend that ran.
+            log_level=ti.ERROR,
         )
     actual = ti.lang.impl.current_cfg().arch
     wanted["backend"] = str(actual).rsplit(".", 1)[-1]
@@ -110,13 +119,30 @@ def initialized() -> bool:
 
 
 def settings() -> dict:
-    """The settings in use: ``arch`` (as asked), ``backend`` (what Taichi picked, e.g.
-    ``x64`` or ``cuda``), ``threads``. Before initialisation, what would be used."""
+    """The settings in use: ``arch`` (what ran: cpu, cuda, ...), ``threads``, ``backend``
+    (what Taichi picked, e.g. ``x64`` or ``cuda``) and, when Taichi fell back to another
+    backend, ``requested_arch``. Before initialisation, what would be used."""
     if _active is not None:
-        return dict(_active)
+        out = dict(_active)
+        asked, ran = out["arch"], _CPU_BACKENDS.get(out["backend"], out["backend"])
+        if ran != asked and not (asked == "gpu" and ran != "cpu"):
+            out["requested_arch"] = asked
+        out["arch"] = ran
+        return out
     out = _resolve()
     out["backend"] = None
     return out
+
+
+def fallback_warning() -> str | None:
+    """One line saying that the requested backend was not available, or None."""
+    if _active is None:
+        return None
+    active = settings()
+    if "requested_arch" not in active:
+        return None
+    return (f"arch {active['requested_arch']!r} is not available on this machine; "
+            f"ran on {active['arch']} ({active['backend']})")
 
 
 def is_cpu() -> bool:

@@ -19,13 +19,15 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+import pandas as pd
 
 from tigrid.errors import PlanFileError
 from tigrid.files import write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
+from tigrid.units import LENGTHS, Units
 
 # The plan file's settings that describe the runtime, not the planning (tigrid.runtime).
-RUNTIME_KEYS = ("arch", "backend", "threads")
+RUNTIME_KEYS = ("arch", "backend", "threads", "requested_arch")
 
 
 class Status(StrEnum):
@@ -194,6 +196,8 @@ class Plan:
 
     ``settings`` is None for a plan file that records none; ``runtime`` holds the
     Taichi settings it ran with (``arch``, ``backend``, ``threads``).
+    ``units``: the scenario's length unit (times are seconds); a plan file without
+    ``units`` is in metres.
     """
 
     scenario: str
@@ -202,6 +206,7 @@ class Plan:
     objects: list[ObjectPlan]
     timings: dict[str, float]
     runtime: dict[str, Any] = field(default_factory=dict)
+    units: Units = Units()
 
     def object(self, name: str) -> ObjectPlan:
         """The plan of the object called ``name``."""
@@ -219,11 +224,23 @@ class Plan:
         """The plan file's ``settings``: the planning settings and the runtime's."""
         return {**(self.settings.to_dict() if self.settings else {}), **self.runtime}
 
+    def samples_table(self) -> pd.DataFrame:
+        """One row per sample per object: ``object`` and the samples' columns (a column a
+        plan file lacks, such as ``heading``, is left out)."""
+        keys = [key for key in Samples.KEYS
+                if all(getattr(obj.samples, key, None) is not None for obj in self.objects)]
+        frames = [pd.DataFrame({"object": obj.name,
+                                **{key: getattr(obj.samples, key) for key in keys}})
+                  for obj in self.objects]
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
+            columns=["object", *keys])
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready form of formats.md."""
         return {
             "scenario": self.scenario,
             "tigrid_version": self.tigrid_version,
+            "units": self.units.to_dict(),
             "settings": self.settings_dict(),
             "objects": [obj.to_dict() for obj in self.objects],
             "timings": self.timings,
@@ -259,6 +276,7 @@ class Plan:
             objects=[_object_from_dict(obj, source, n) for n, obj in enumerate(objects)],
             timings={k: float(v) for k, v in (data.get("timings") or {}).items()},
             runtime={key: value for key, value in (raw or {}).items() if key in RUNTIME_KEYS},
+            units=_units_from_dict(data.get("units", {}), source),
         )
 
 
@@ -328,6 +346,16 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
         grid=grid,
         leg_grids=leg_grids,
     )
+
+
+def _units_from_dict(data: Any, source: str) -> Units:
+    _require(isinstance(data, dict), source, "key 'units'", "must be an object")
+    length = data.get("length", "m")
+    _require(length in LENGTHS, source, "key 'units.length'",
+             f"must be one of {', '.join(LENGTHS)}, got {length!r}")
+    _require(data.get("time", "s") == "s", source, "key 'units.time'",
+             f"must be 's', got {data.get('time')!r}")
+    return Units(length)
 
 
 def _require(condition: bool, source: str, where: str, message: str) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 from tigrid.errors import ScenarioError, describe
 from tigrid.model.settings import AfterGoal, Objective, Regions, Settings, Solver
 from tigrid.tolerances import SAME_POINT
+from tigrid.units import LENGTHS, Units
 
 # The settings' vocabulary is the scenario's: ``from tigrid.model.scenario import Regions``.
 __all__ = ["AfterGoal", "Arc", "Line", "ObjectSpec", "Objective", "Point", "Regions",
@@ -87,6 +88,7 @@ class Scenario:
     planning: Settings
     objects: tuple[ObjectSpec, ...]
     source: str = field(default="<string>")
+    units: Units = field(default=Units())
 
     def object(self, name: str) -> ObjectSpec:
         """The object called ``name`` (KeyError if there is none)."""
@@ -148,9 +150,10 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     tables = _required(data, "object", top)
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
         top.fail("object", "must be an array of tables ([[object]])")
+    units = _parse_units(data.get("units", {}), _Where(source, "[units]"), top)
     objects = tuple(_parse_object(t, i, source) for i, t in enumerate(tables))
     _check_objects(objects, top)
-    return Scenario(name, description, planning, objects, source)
+    return Scenario(name, description, planning, objects, source, units)
 
 
 # ----------------------------------------------------------------------------- messages
@@ -218,7 +221,7 @@ def _point(value: Any, key: str, where: _Where) -> Point:
 
 # ----------------------------------------------------------------------------- tables
 
-_TOP_KEYS = ("name", "description", "planning", "object")
+_TOP_KEYS = ("name", "description", "units", "planning", "object")
 _PLANNING_KEYS = Settings.KEYS
 _OBJECT_KEYS = tuple(f.name for f in dataclasses.fields(ObjectSpec))
 _CONTROL_KEYS = ("priority", "v_max", "v_min", "a_max")
@@ -228,6 +231,19 @@ _SEGMENT_KEYS = ("line", "arc", "sweep", "arrive")
 def _parse_planning(raw: dict, where: _Where) -> Settings:
     _check_keys(raw, _PLANNING_KEYS, where)
     return Settings.parse(raw, where.fail)
+
+
+def _parse_units(raw: Any, where: _Where, top: _Where) -> Units:
+    if not isinstance(raw, dict):
+        top.fail("units", f"must be a table, got {describe(raw)}")
+    _check_keys(raw, ("length", "time"), where)
+    if "time" in raw and raw["time"] != "s":
+        where.fail("time", f"must be 's' (tigrid's times are seconds), got {describe(raw['time'])}")
+    length = raw.get("length", "m")
+    if not isinstance(length, str) or length not in LENGTHS:
+        where.fail("length", f"must be one of {', '.join(map(repr, LENGTHS))}, "
+                   f"got {describe(length)}")
+    return Units(length)
 
 
 def _parse_object(raw: dict, index: int, source: str) -> ObjectSpec:

@@ -141,7 +141,8 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,
-                  {key: round(value, 6) for key, value in timings.items()}, runtime.settings())
+                  {key: round(value, 6) for key, value in timings.items()}, runtime.settings(),
+                  scenario.units)
     return Planned(result, legs)
 
 
