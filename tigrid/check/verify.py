@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tigrid.check import broad
 from tigrid.model.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
 from tigrid.model.plan import Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Scenario
@@ -69,7 +70,8 @@ class Encounter:
         return self.proven and self.clearance >= -CONTACT
 
 
-def encounter(a: Motion, b: Motion, step: float) -> Encounter:
+def encounter(a: Motion, b: Motion, step: float,
+              window: tuple[float, float] | None = None) -> Encounter:
     """Closest approach of two motions over the time both are present.
 
     Parameters
@@ -78,6 +80,10 @@ def encounter(a: Motion, b: Motion, step: float) -> Encounter:
         The two motions; each counts only while ``present``.
     step : float
         Initial sampling interval in seconds, refined where the Lipschitz bound needs it.
+    window : (t_lo, t_hi), optional
+        Work only on the samples in this window (and the two that bracket it), the same
+        samples the whole overlap has there; what lies outside is the caller's to prove
+        (see :mod:`tigrid.check.broad`).
 
     Returns
     -------
@@ -90,9 +96,13 @@ def encounter(a: Motion, b: Motion, step: float) -> Encounter:
         return Encounter(np.inf, np.nan, True)
     radius = a.radius + b.radius
     lipschitz = a.v_bound + b.v_bound
-    knots = [lo, hi] + [t for m in (a, b) for t in _knots(m) if lo < t < hi]
+    knots = np.concatenate([_knots(a), _knots(b)])
     n = max(2, int(np.ceil((hi - lo) / step)) + 1)
-    t = np.unique(np.concatenate([np.linspace(lo, hi, n), knots]))
+    t = np.unique(np.concatenate([np.linspace(lo, hi, n), [lo, hi],
+                                  knots[(knots > lo) & (knots < hi)]]))
+    if window is not None:
+        first = max(int(np.searchsorted(t, window[0], side="right")) - 1, 0)
+        t = t[first:int(np.searchsorted(t, window[1], side="left")) + 1]
     d = _distance(a, b, t)
     if np.isnan(d).any():
         return Encounter(np.nan, float(t[np.argmax(np.isnan(d))]), False)
@@ -230,21 +240,67 @@ def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
 
 
 def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
-                 others: list[Motion], step: float) -> tuple[list[Violation], float]:
+                 others: list[Motion], step: float, *,
+                 broad_phase: bool = True) -> tuple[list[Violation], float]:
     """One controllable object's violations (limits, then collisions) and min clearance.
 
     ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid.
+    ``broad_phase=False`` checks every pair over its whole overlap (the reference the
+    broad phase is tested against; both give the same violations and clearance).
     """
     found = check_limits(obj, samples)
-    clearance = np.inf
-    for other in others:
-        hit = encounter(motion, other, step)
-        clearance = min(clearance, hit.clearance)
+    if broad_phase:
+        hits, clearance = _encounters(motion, others, step)
+    else:
+        hits = [encounter(motion, other, step) for other in others]
+        clearance = min((hit.clearance for hit in hits), default=np.inf)
+    for other, hit in zip(others, hits, strict=True):
         if not hit.safe:
             x, y = motion.position(np.array(hit.t))
             found.append(Violation(obj.name, "collision", hit.t, float(x), float(y),
                                    hit.describe(other.name)))
     return found, float(clearance)
+
+
+def _encounters(motion: Motion, others: list[Motion],
+                step: float) -> tuple[list[Encounter], float]:
+    """:func:`encounter` with every other motion, through the broad phase.
+
+    Each pair is checked inside its :func:`broad.window` only; outside it the distance
+    is proven above ``R_i + R_j + margin``. Where a window's closest sample is within
+    that margin it is the whole overlap's closest sample too, so the result is the
+    brute-force one. The others are safe, and only those whose lower bound is below the
+    smallest clearance found are checked over their whole overlap, so the minimum is
+    exact as well.
+    """
+    box = broad.route_box(motion.path)
+    hits: list[Encounter | None] = []
+    bounds = []  # lower bounds of the clearance of the pairs not yet known exactly
+    for other in others:
+        lipschitz = motion.v_bound + other.v_bound
+        margin = max(motion.radius + other.radius, 4 * lipschitz * step)
+        win = broad.window(motion, other, margin, boxes=(box, broad.route_box(other.path)))
+        hit = None
+        if win.empty:
+            lower = win.outside
+        else:
+            hit = encounter(motion, other, step, (win.lo, win.hi))
+            if not hit.proven:
+                hit = encounter(motion, other, step)
+            lower = min(hit.clearance, win.outside)
+            if hit.clearance >= win.outside and hit.safe:
+                hit = None
+        hits.append(hit)
+        bounds.append(lower)
+    clearance = min((hit.clearance for hit in hits if hit is not None), default=np.inf)
+    for k in np.argsort(bounds, kind="stable"):
+        if bounds[k] >= clearance:
+            break
+        if hits[k] is None:
+            hits[k] = encounter(motion, others[k], step)
+            clearance = min(clearance, hits[k].clearance)
+    safe = Encounter(np.inf, np.nan, True)
+    return [hit or safe for hit in hits], float(clearance)
 
 
 def _overlap(a: Motion, b: Motion) -> tuple[float, float]:
@@ -255,12 +311,12 @@ def _overlap(a: Motion, b: Motion) -> tuple[float, float]:
     return lo, min(hi, max(ends))
 
 
-def _knots(motion: Motion) -> list[float]:
+def _knots(motion: Motion) -> np.ndarray:
     if isinstance(motion, PiecewiseMotion):
-        return list(motion.t)
+        return motion.t
     if isinstance(motion, NominalMotion):
-        return [motion.t_start, motion.t_end]
-    return []
+        return np.array([motion.t_start, motion.t_end])
+    return np.empty(0)
 
 
 def _distance(a: Motion, b: Motion, t: np.ndarray) -> np.ndarray:

@@ -58,6 +58,7 @@ class Route:
                 self._dir[i] = (np.asarray(end) - point) / lengths[i]
             point = end
         self.end = point
+        self._lines_only = not np.any(self._turn)
         self.segment_ends = np.cumsum(lengths)
         self._segment_starts = self.segment_ends - lengths
         self.length = float(self.segment_ends[-1])
@@ -75,6 +76,8 @@ class Route:
         """Point at arc length s, shape ``s.shape + (2,)``; s is clipped to [0, L]."""
         idx, u = self._locate(s)
         line = self._p0[idx] + u[..., None] * self._dir[idx]
+        if self._lines_only:
+            return line
         angle = self._angle0[idx] + self._turn[idx] * u / self._radius[idx]
         arc = self._centre[idx] + self._radius[idx][..., None] * np.stack(
             [np.cos(angle), np.sin(angle)], axis=-1)

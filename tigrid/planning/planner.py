@@ -105,7 +105,8 @@ class _Blocked(Exception):
 
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
-         ds: float | None = None, horizon: float | None = None) -> Planned:
+         ds: float | None = None, horizon: float | None = None,
+         broad_phase: bool = True) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
@@ -115,6 +116,9 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     solver, objective, regions, ds, horizon
         Override the scenario's ``[planning]`` values (:meth:`Settings.override`; a bad
         value raises ScenarioError).
+    broad_phase : bool
+        Skip the pairs and times that cannot conflict (:mod:`tigrid.check.broad`) in the
+        STGs and the checks; False is the brute-force reference, with the same plan.
 
     Returns
     -------
@@ -137,7 +141,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
         obstacles = [_motion_of(scenario, other, planned.get(other.name))
                      for other in scenario.avoided_by(obj)]
         planned[obj.name], legs[obj.name] = _ObjectPlanner(scenario, obj, obstacles, settings,
-                                                           timings).run()
+                                                           timings, broad_phase).run()
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,
@@ -162,9 +166,10 @@ class _ObjectPlanner:
     """Plans one controllable object against fixed obstacle motions."""
 
     def __init__(self, scenario: Scenario, obj: ObjectSpec, obstacles: list[Motion],
-                 settings: Settings, timings: dict[str, float]):
+                 settings: Settings, timings: dict[str, float], broad_phase: bool = True):
         self.scenario, self.obj, self.obstacles = scenario, obj, obstacles
         self.settings, self.timings = settings, timings
+        self.broad_phase = broad_phase
         self.path: Route = path_of(obj)
         self.limits = Limits(obj.v_min, obj.v_max, obj.a_max)
         self.desired = desired_arrival(obj)
@@ -232,7 +237,8 @@ class _ObjectPlanner:
         try:
             stg = build_stg(self.path, self.obj.radius, self.obj.speed, self.obj.v_min,
                             self.obj.v_max, self.obstacles, s_range=(s_a, s_b), t0=t_a,
-                            horizon=self.t_limit - t_a, ds=ds, regions=self.settings.regions)
+                            horizon=self.t_limit - t_a, ds=ds, regions=self.settings.regions,
+                            broad_phase=self.broad_phase)
         except PlanningError as exc:
             raise ScenarioError(f"{self.scenario.source}: [planning]: key 'regions': "
                                 f"'{self.settings.regions.value}' cannot plan object "
@@ -317,7 +323,7 @@ class _ObjectPlanner:
         sampled = samples(profile, self.path, self.obj.start_time, self.settings.sample_dt)
         mine = object_motion(self.obj, sampled, self.settings.after_goal)
         found, clearance = check_object(self.obj, sampled, mine, self.obstacles,
-                                        self.settings.sample_dt)
+                                        self.settings.sample_dt, broad_phase=self.broad_phase)
         problem = None
         if found and found[0].kind != "collision":
             problem = f"limit check failed: {found[0]}"

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tigrid.check.broad import box_gap, route_box
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
@@ -83,7 +84,8 @@ class STG:
 
 def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
               obstacles: Sequence[Motion], *, s_range: tuple[float, float] | None = None,
-              t0: float, horizon: float, ds: float, regions: Regions = Regions.EXACT) -> STG:
+              t0: float, horizon: float, ds: float, regions: Regions = Regions.EXACT,
+              broad_phase: bool = True) -> STG:
     """Build the STG of an object of ``radius`` moving along ``path`` among ``obstacles``.
 
     Parameters
@@ -95,6 +97,8 @@ def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
     t0, horizon : the time axis covers at least [t0, t0 + horizon].
     ds : largest cell length; shrunk so that a whole number of cells spans s_range.
     regions : EXACT (conservative disk-vs-disk test) or PAPER (Eqs. 1-3 rectangles).
+    broad_phase : skip obstacles, and the times, too far from the path to forbid a cell
+        (:mod:`tigrid.check.broad`); False computes every present column (the same grid).
 
     Notes
     -----
@@ -125,24 +129,35 @@ def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
     if regions is Regions.PAPER:
         forbidden, owner = _paper_regions(path, radius, s, t, ds, dt, obstacles)
     else:
-        forbidden, owner = _exact_regions(path, radius, s, t, ds, dt, obstacles)
+        forbidden, owner = _exact_regions(path, radius, s, t, ds, dt, obstacles, broad_phase)
     return STG(s, t, ds, dt, float(v0), float(v_min), float(v_max), forbidden, owner,
                tuple(o.name for o in obstacles))
 
 
 def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
-                   dt: float, obstacles: Sequence[Motion]):
+                   dt: float, obstacles: Sequence[Motion], broad_phase: bool = True):
     """Conservative forbidden cells and their owners (see build_stg), chunked over rows."""
     p_i = path.position(s)
+    box_i = np.concatenate([p_i.min(axis=0), p_i.max(axis=0)])
     best = np.full((s.size, t.size), np.inf)  # smallest (distance - threshold) so far
     owner = np.full((s.size, t.size), -1, dtype=np.int16)
     for j, obs in enumerate(obstacles):
+        threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
+        # Broad phase: an obstacle whose route stays further than the threshold from this
+        # part of the path forbids nothing, and one forbids nothing while it is that far.
+        if broad_phase and box_gap(route_box(obs.path), box_i) >= threshold:
+            continue
         present = _present_in_span(obs, t, dt)
         cols = np.flatnonzero(present)
         if cols.size == 0:
             continue
         p_j = obs.position(np.clip(t[cols], obs.t_start, obs.t_end))
-        threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
+        if broad_phase:
+            near = np.all((p_j >= box_i[:2] - threshold) & (p_j <= box_i[2:] + threshold),
+                          axis=1)
+            cols, p_j = cols[near], p_j[near]
+            if cols.size == 0:
+                continue
         # Only rows inside j's bounding box (grown by the threshold) can be forbidden by j.
         lo, hi = p_j.min(axis=0) - threshold, p_j.max(axis=0) + threshold
         rows = np.flatnonzero(np.all((p_i >= lo) & (p_i <= hi), axis=1))

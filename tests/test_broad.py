@@ -1,0 +1,143 @@
+"""The broad phase drops only pairs that cannot conflict and changes no result.
+
+References are the brute-force paths: every pair over its whole overlap
+(``encounter`` without a window, ``check_object(broad_phase=False)``, ``pair_conflicts``
+on every pair, ``build_stg(broad_phase=False)``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
+
+from tigrid.check import broad
+from tigrid.check.conflicts import pair_conflicts
+from tigrid.check.verify import check_object, encounter
+from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route
+from tigrid.model.plan import Samples
+from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario, parse_scenario
+from tigrid.planning.planner import plan
+from tigrid.planning.stg import build_stg
+from tigrid.study.families import fleet
+
+STEP = 0.05
+
+
+@st.composite
+def routes(draw):
+    """A line or a line and an arc, within a 100 x 100 square (so pairs often meet)."""
+    start = (draw(st.floats(0, 100)), draw(st.floats(0, 100)))
+    angle = draw(st.floats(0, 2 * math.pi))
+    length = draw(st.floats(10, 80))
+    end = (start[0] + length * math.cos(angle), start[1] + length * math.sin(angle))
+    segments = [Line(end)]
+    if draw(st.booleans()):
+        centre = (end[0] + 15 * math.cos(angle + math.pi / 2),
+                  end[1] + 15 * math.sin(angle + math.pi / 2))
+        segments.append(Arc(centre, draw(st.floats(30, 120))))
+    return Route(start, segments)
+
+
+@st.composite
+def motions(draw, name):
+    route = draw(routes())
+    radius = draw(st.floats(0.5, 5))
+    t0 = draw(st.floats(0, 10))
+    after = draw(st.sampled_from(AfterGoal))
+    speed = draw(st.floats(2, 12))
+    if draw(st.booleans()):
+        return NominalMotion(route, radius, name, speed, t0, after)
+    # A piecewise motion: speed changes by a drawn acceleration each second, never below 1.
+    t, s, v, a = [t0], [0.0], [speed], []
+    while s[-1] < route.length:
+        acc = draw(st.floats(-2, 2))
+        acc = max(acc, 1.0 - v[-1])
+        s.append(s[-1] + v[-1] + 0.5 * acc)
+        v.append(v[-1] + acc)
+        t.append(t[-1] + 1.0)
+        a.append(acc)
+    a.append(0.0)
+    s[-1] = min(s[-1], route.length)
+    return PiecewiseMotion(route, radius, name, t, s, v, a, after)
+
+
+@settings(max_examples=150, deadline=None)
+@given(motions("a"), motions("b"))
+def test_a_dropped_pair_never_conflicts_and_a_close_one_is_in_its_window(a, b):
+    margin = a.radius + b.radius
+    win = broad.window(a, b, margin)
+    full = encounter(a, b, STEP)
+    conflicts = pair_conflicts(a, b)
+    event(f"empty={win.empty} conflict={bool(conflicts)} close={full.clearance < margin}")
+    if win.empty:
+        assert conflicts == []
+        assert full.safe and full.clearance >= win.outside - 1e-9
+        assert win.outside >= margin
+    if full.clearance < margin:
+        assert not win.empty and win.lo <= full.t <= win.hi
+    if conflicts:
+        assert not win.empty
+        assert all(win.lo <= c.t_first and c.t_last <= win.hi for c in conflicts
+                   if math.isfinite(c.t_last))
+
+
+def _spec(motion) -> ObjectSpec:
+    return ObjectSpec(motion.name, True, 1, motion.radius, 1.0, motion.t_start, 100.0, 0.0,
+                      100.0, motion.path.start, motion.path.segments)
+
+
+def _samples(motion) -> Samples:
+    t = np.linspace(motion.t_start, motion.t_end, 50)
+    xy = motion.position(t)
+    zeros = np.zeros_like(t)
+    return Samples(t, motion.s(t), zeros, zeros, xy[:, 0], xy[:, 1], zeros)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions("me"), st.lists(motions("other"), min_size=1, max_size=6))
+def test_check_object_is_the_same_with_and_without_the_broad_phase(me, others):
+    others = [NominalMotion(o.path, o.radius, f"other{k}", 5.0, o.t_start, o.after_goal)
+              if k % 2 else o for k, o in enumerate(others)]
+    spec, samples = _spec(me), _samples(me)
+    fast = check_object(spec, samples, me, others, STEP)
+    brute = check_object(spec, samples, me, others, STEP, broad_phase=False)
+    collisions = [[v for v in found if v.kind == "collision"] for found in (fast[0], brute[0])]
+    assert collisions[0] == collisions[1]
+    assert fast[1] == brute[1]
+
+
+@settings(max_examples=40, deadline=None)
+@given(routes(), st.lists(motions("obstacle"), min_size=1, max_size=5))
+def test_stg_is_the_same_with_and_without_the_broad_phase(path, obstacles):
+    kwargs = {"t0": 0.0, "horizon": 30.0, "ds": 1.0}
+    fast = build_stg(path, 2.0, 5.0, 0.0, 10.0, obstacles, **kwargs)
+    brute = build_stg(path, 2.0, 5.0, 0.0, 10.0, obstacles, broad_phase=False, **kwargs)
+    assert np.array_equal(fast.forbidden, brute.forbidden)
+    assert np.array_equal(fast.owner, brute.owner)
+
+
+def test_parallel_lanes_are_dropped_by_their_boxes():
+    lane = Route((0.0, 0.0), [Line((400.0, 0.0))])
+    neighbour = Route((0.0, 10.0), [Line((400.0, 10.0))])
+    a = NominalMotion(lane, 2.0, "a", 5.0, 0.0)
+    b = NominalMotion(neighbour, 2.0, "b", 5.0, 0.0)
+    win = broad.window(a, b, 4.0)
+    assert win.empty and win.outside == 6.0
+
+
+@pytest.mark.parametrize("source", ["crowded.toml", "composite_path.toml", "fleet"])
+def test_plans_are_identical_with_and_without_the_broad_phase(scenarios_dir, source):
+    if source == "fleet":
+        scenario = parse_scenario(fleet(1, robots=3, obstacles=6, density="dense"))
+    else:
+        scenario = load_scenario(scenarios_dir / source)
+    fast = plan(scenario).plan.to_dict()
+    brute = plan(scenario, broad_phase=False).plan.to_dict()
+    del fast["timings"], brute["timings"]
+    assert fast == brute
+    planned = [o for o in brute["objects"] if o["status"] == "planned"]
+    assert planned, "the scenario must exercise the planner, not only the nominal check"
