@@ -119,21 +119,6 @@ def test_relax_matches_fmm_on_random_maps(shape, seed, spacing):
     assert info["iterations"] >= 2  # the last sweep changed nothing
 
 
-def test_fmm_early_stop_at_target_keeps_what_the_target_needs():
-    speed, source = random_map(WIDE, 4)
-    full = solve(speed, source, solver="fmm")
-    target = tuple(int(v) for v in np.argwhere(np.isfinite(full) & (full > 0))[5])
-    part, info = solve(speed, source, solver="fmm", target=target, return_info=True)
-    _, full_info = solve(speed, source, solver="fmm", return_info=True)
-    assert info["iterations"] < full_info["iterations"]
-    needed = full < full[target]  # ties with the target may still be in the band
-    assert part[target] == full[target]
-    np.testing.assert_array_equal(part[needed], full[needed])
-    assert np.all(np.isinf(part[~needed]) | (part[~needed] == full[~needed]))
-    # relax ignores the target: the whole solution
-    assert_same_solution(solve(speed, source, solver="relax", target=target), full)
-
-
 def test_relax_matches_fmm_with_mask_source():
     speed, _ = random_map(WIDE, 5)
     mask = np.zeros(WIDE, dtype=bool)

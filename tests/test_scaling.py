@@ -1,4 +1,5 @@
-"""`tigrid scale`: one CSV row per timed run, a summary computed from those rows, a page.
+"""`tigrid scale` and `tigrid bench eikonal` on the one harness: one CSV row per timed run, a
+summary computed from those rows, a page; serial solvers once per size.
 
 The study here is tiny (two sizes, one or two repeats): it checks the bookkeeping, never
 the timings themselves (tests do not assert on speed).
@@ -17,9 +18,13 @@ import pytest
 from htmlpage import parse_html, svg_of
 
 from tigrid.cli import main
-from tigrid.study.scaling import RUN_COLUMNS, _Progress, build_grid, run_study
+from tigrid.study import bench
+from tigrid.study.harness import SERIAL, Progress, build_grid, plan_cases
+from tigrid.study.scaling import RUN_COLUMNS, run_study
 
 SIZES, THREADS, SOLVERS, REPEATS = (48, 64), (1, 2), ("relax", "fmm", "skfmm"), 2
+# relax at each thread count, a serial solver once per size at one thread.
+CASES_PER_SIZE = len(THREADS) + len(SERIAL)
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -40,9 +45,14 @@ def test_one_row_per_run_with_the_documented_columns(study):
     paths, runs, _, _ = study
     with open(paths["runs"], newline="") as handle:
         assert tuple(next(csv.reader(handle))) == RUN_COLUMNS
-    assert len(runs) == len(SIZES) * len(THREADS) * len(SOLVERS) * REPEATS
+    assert len(runs) == len(SIZES) * CASES_PER_SIZE * REPEATS
     keys = {(r["size"], r["solver"], r["threads"], r["repeat"]) for r in runs}
     assert len(keys) == len(runs)
+    assert all(r["threads"] == "1" for r in runs if r["solver"] in SERIAL)
+    # iterations: an integer (sweeps or heap pops), empty for scikit-fmm.
+    for r in runs:
+        assert (r["iterations"] == "") if r["solver"] == "skfmm" else \
+            re.fullmatch(r"[1-9]\d*", r["iterations"])
     assert all(float(r["seconds"]) > 0 and int(r["cells"]) == int(r["size"]) ** 2 for r in runs)
     # The README's column list is the CSV's.
     section = README.read_text().split("## `tigrid scale`", 1)[1].split("\n## ", 1)[0]
@@ -64,7 +74,7 @@ def test_solvers_reach_the_same_cells_with_the_same_times(study):
 
 def test_summary_speedups_are_computed_from_the_rows(study):
     _, runs, summary, _ = study
-    assert len(summary) == len(SIZES) * len(THREADS) * len(SOLVERS)
+    assert len(summary) == len(SIZES) * CASES_PER_SIZE
 
     def seconds(size, solver, threads):
         return [float(r["seconds"]) for r in runs
@@ -91,7 +101,7 @@ def test_summary_speedups_are_computed_from_the_rows(study):
 
 def test_fitted_exponent_is_least_squares_on_log_log(study):
     _, runs, _, fit = study
-    assert len(fit) == len(THREADS) * len(SOLVERS)
+    assert len(fit) == len(THREADS) + len(SERIAL)
     for row in fit:
         pts = [(math.log(int(r["cells"])), math.log(float(r["seconds"]))) for r in runs
                if r["solver"] == row["solver"] and r["threads"] == row["threads"]]
@@ -128,9 +138,9 @@ def test_grids_are_fixed_and_the_source_is_free():
 
 
 def test_progress_bar_redraws_one_line(capsys):
-    bar = _Progress(4, width=8)
+    bar = Progress(width=8)
     for i in range(5):
-        bar.update(i, f"case {i}")
+        bar(i, 4, f"case {i}")
     bar.close()
     err = capsys.readouterr().err
     assert err.count("\r") == 5 and err.endswith("\n") and "[########] 4/4" in err
@@ -142,3 +152,39 @@ def test_scale_bad_arguments_exit_2(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["scale", *argv])
     assert exc.value.code == 2
+
+
+def test_cases_run_serial_solvers_once_per_size():
+    cases = plan_cases(["random"], [32, 64], SOLVERS, [1, 2, 4], 3)
+    assert [(c.size, c.solver, c.threads) for c in cases] == [
+        (n, solver, k) for n in (32, 64) for solver, k in
+        (("relax", 1), ("relax", 2), ("relax", 4), ("fmm", 1), ("skfmm", 1))]
+    with pytest.raises(ValueError, match="solvers must be among"):
+        plan_cases(["random"], [32], ["bogus"], [1], 1)
+    with pytest.raises(ValueError, match="sizes must be integers >= 3"):
+        plan_cases(["random"], [2], ["relax"], [1], 1)
+
+
+def test_bench_eikonal_rows_and_csv(tmp_path, capsys):
+    out = tmp_path / "bench.csv"
+    assert main(["bench", "eikonal", "--sizes", "32", "--repeats", "2", "--grid", "random",
+                 "--threads", "1,2", "--csv", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "load average (1 min) at start" in printed and "at end" in printed
+    with open(out, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == bench.COLUMNS
+    assert [(r["solver"], r["threads"]) for r in rows] == [
+        ("relax", "1"), ("relax", "2"), ("fmm", "1"), ("skfmm", "1")]
+    by = {(r["solver"], r["threads"]): r for r in rows}
+    for r in rows:
+        assert int(r["repeats"]) == 2 and int(r["cells"]) == 32 * 32
+        assert float(r["min_ms"]) <= float(r["median_ms"])
+        assert float(r["ns_per_cell"]) == pytest.approx(float(r["median_ms"]) * 1e6 / 1024)
+        assert float(r["x_vs_skfmm"]) == pytest.approx(
+            float(by[("skfmm", "1")]["median_ms"]) / float(r["median_ms"]), rel=1e-9)
+        assert (r["iterations"] == "") if r["solver"] == "skfmm" else \
+            re.fullmatch(r"[1-9]\d*", r["iterations"])
+        # relax against itself on one thread; nothing for the serial solvers.
+        assert (r["x_vs_1_thread"] != "") == (r["solver"] == "relax")
+    assert float(by[("relax", "1")]["x_vs_1_thread"]) == pytest.approx(1.0)

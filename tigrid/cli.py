@@ -348,6 +348,8 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     try:
         paths = run_study(args.sizes, args.threads, args.solvers, args.grid, args.repeats,
                           args.output)
+    except ValueError as exc:
+        raise ScenarioError(f"command line: {exc}") from None
     except RuntimeError as exc:  # a worker failed: its last lines of stderr say why
         print(f"tigrid: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
@@ -362,17 +364,25 @@ def _cmd_scale(args: argparse.Namespace) -> int:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tigrid import runtime
-    from tigrid.study import bench
+    from tigrid.study import bench, harness
 
     if args.arch:
         _configure_runtime(args.arch, None)
         os.environ["TIGRID_ARCH"] = runtime.settings()["arch"]  # the workers read it
-    grids = bench.GRIDS if args.grid == "both" else (args.grid,)
-    print(bench.machine_line())
-    rows = bench.bench_eikonal(args.sizes, grids, args.threads, args.repeats,
-                               progress=lambda text: print(f"  running {text}", file=sys.stderr))
+    grids = harness.GRIDS if args.grid == "both" else (args.grid,)
+    print(harness.load_line())
+    bar = harness.Progress()
+    try:
+        rows = bench.bench_eikonal(args.sizes, grids, args.threads, args.repeats, progress=bar)
+    except ValueError as exc:
+        raise ScenarioError(f"command line: {exc}") from None
+    except RuntimeError as exc:  # a worker failed: its last lines of stderr say why
+        bar.close()
+        print(f"tigrid: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+    bar.close()
     print(bench.format_table(rows))
-    print(bench.machine_line("end"))
+    print(harness.load_line("end"))
     if args.csv:
         bench.write_csv(rows, args.csv)
         print(f"csv: {args.csv}")

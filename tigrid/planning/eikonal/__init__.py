@@ -60,7 +60,7 @@ def padded_shape(shape: tuple[int, int]) -> tuple[int, int]:
 
 
 def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False,
-          target=None, exact_shape=False):
+          exact_shape=False):
     """Arrival time of the front started at ``source``.
 
     Parameters
@@ -77,12 +77,6 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         Also return ``{"solver", "iterations", "seconds", "shape", "solved_shape"}``
         (``solved_shape``: after padding, see ``exact_shape``); iterations are
         sweeps for relax (the last one changed nothing), heap pops for fmm.
-    target : (i, j), optional
-        The cell the caller needs (the planner's start point): fmm stops once it is
-        final and leaves ``inf`` on every cell not final by then (all have
-        ``T >= T[target]``). Relax always solves the whole grid. Either way the target
-        and every cell with ``T < T[target]`` hold their full-solve values.
-
     exact_shape : bool
         Solve on fields of exactly this shape. By default the grid is padded with
         forbidden cells up to :func:`padded_shape`: Taichi compiles a solver's kernels
@@ -96,11 +90,10 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         Arrival time (in the units of spacing / speed); 0 on the sources, ``inf`` on
         forbidden cells and wherever the front never arrives.
     """
-    from tigrid.planning.eikonal._common import check_target, prepare
+    from tigrid.planning.eikonal._common import prepare
 
     name = _solver_name(solver)
     problem = prepare(speed, source, spacing)
-    target = check_target(target, problem.shape)
     start = time.perf_counter()
     shape = problem.shape
     if not exact_shape and padded_shape(shape) != shape:
@@ -108,7 +101,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         padded[:shape[0], :shape[1]] = problem.speed
         problem = dataclasses.replace(problem, speed=padded)
     inst = _instance(name, problem.shape)
-    iterations = inst.solve(problem, target=target) if name == "fmm" else inst.solve(problem)
+    iterations = inst.solve(problem)
     T = inst.result()
     if T.shape != shape:
         T = T[:shape[0], :shape[1]].copy()

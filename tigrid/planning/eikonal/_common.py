@@ -112,21 +112,6 @@ def _check_source(source, speed: np.ndarray) -> np.ndarray:
     return np.array([[i, j]], dtype=np.int64)
 
 
-def check_target(target, shape) -> tuple[int, int] | None:
-    """``None`` or a cell ``(i, j)`` inside the grid (ValueError naming ``target``)."""
-    if target is None:
-        return None
-    try:
-        i, j = target
-    except (TypeError, ValueError):
-        raise ValueError(f"target must be a cell (i, j) or None, got {target!r}") from None
-    if not all(isinstance(v, Integral) and not isinstance(v, bool) for v in (i, j)):
-        raise ValueError(f"target must be a cell (i, j) of integers, got {target!r}")
-    if not (0 <= i < shape[0] and 0 <= j < shape[1]):
-        raise ValueError(f"target {(int(i), int(j))} is outside the grid of shape {shape}")
-    return int(i), int(j)
-
-
 def _seeds(cells: np.ndarray, speed: np.ndarray, hx: float, hy: float):
     """Sources at 0 and their 8 neighbours at distance / (the neighbour's) speed."""
     n, m = speed.shape

@@ -91,7 +91,6 @@ class FMMSolver(GridSolver):
         src: ti.types.ndarray(dtype=ti.i32, ndim=1),
         hx: ti.f64,
         hy: ti.f64,
-        target: ti.i32,
     ):
         ti.loop_config(serialize=True)
         for _ in range(1):
@@ -113,8 +112,6 @@ class FMMSolver(GridSolver):
                     self._sift_down(size, self.heap_t[size], self.heap_c[size])
                 self.state[c] = ti.i8(ALIVE)
                 pops += 1
-                if c == target:
-                    break
                 i = c // self.W
                 j = c % self.W
                 for d in ti.static(range(4)):
@@ -138,21 +135,8 @@ class FMMSolver(GridSolver):
                                 size += 1
             self.pops[None] = pops
 
-    @ti.kernel
-    def _forget_unfinished(self):
-        for i, j in self.T:
-            if self.state[i * self.W + j] != ALIVE:
-                self.T[i, j] = INF
-
-    def solve(self, problem: Problem, *, target: tuple[int, int] | None = None) -> int:
-        """March until the band is empty; returns the heap pops.
-
-        With ``target``, stop once that cell is Alive: every cell not Alive by then (all
-        have T >= T[target]) is set to inf, so whatever is finite is final.
-        """
+    def solve(self, problem: Problem) -> int:
+        """March until the band is empty; returns the heap pops."""
         self.load(problem)
-        tc = -1 if target is None else (target[0] + 1) * self.W + target[1] + 1
-        self._march(problem.seed_i, problem.seed_j, problem.seed_src, problem.hx, problem.hy, tc)
-        if target is not None:
-            self._forget_unfinished()
+        self._march(problem.seed_i, problem.seed_j, problem.seed_src, problem.hx, problem.hy)
         return int(self.pops[None])

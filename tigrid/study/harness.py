@@ -1,0 +1,319 @@
+"""The one timing harness of ``tigrid bench`` and ``tigrid scale``: grids, cases, worker,
+runner and the description of the machine.
+
+A :class:`Case` is one solver on one grid at one thread count. Every case runs in a fresh
+worker process (``python -m tigrid.study.harness --worker CASE``) with ``TIGRID_THREADS``
+set, because Taichi fixes its thread count at ``ti.init``. The worker builds the grid,
+initialises Taichi, solves once untimed (JIT compilation or an offline-cache load, field
+allocation) and then times ``repeats`` solves: one row of :data:`RUN_COLUMNS` each.
+Serial solvers (fmm, scikit-fmm) ignore the thread count, so :func:`plan_cases` runs them
+once per size at one thread.
+
+Grids, the same picture at every size N (N x N nodes):
+
+* ``paper2``: the STG of object1 in ``scenarios/paper_example2.toml``
+  (:func:`tigrid.planning.stg.object_stg`), speed = 1 - forbidden, the source on the
+  desired-arrival cell of the goal line (the nearest free one);
+* ``random``: 30 forbidden rectangles from a fixed seed, the source in the middle of the
+  last row.
+
+Benchmarks are scripts: nothing here asserts on timing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+GRIDS = ("paper2", "random")
+SOLVERS = ("relax", "fmm", "skfmm")
+# Solvers that run on one thread whatever TIGRID_THREADS says.
+SERIAL = ("fmm", "skfmm")
+N_RECTANGLES = 30
+SEED = 2002
+PAPER2 = "scenarios/paper_example2.toml"
+
+# One row per timed solve, in this order (the README documents them for runs.csv).
+RUN_COLUMNS = ("grid", "size", "n_s", "n_t", "cells", "solver", "threads", "repeat",
+               "seconds", "iterations", "reached", "t_max", "warmup_s", "init_s", "build_s",
+               "backend")
+
+
+# -- grids -------------------------------------------------------------------------------------
+
+
+def random_rectangles(size: int, n: int = N_RECTANGLES, seed: int = SEED) -> np.ndarray:
+    """``size x size`` speed map, 0 on ``n`` rectangles (sides 4-16 % of the grid)."""
+    rng = np.random.default_rng(seed)
+    speed = np.ones((size, size))
+    corners = rng.uniform(0.0, 0.9, size=(n, 2))
+    sides = rng.uniform(0.04, 0.16, size=(n, 2))
+    for (r, c), (h, w) in zip(corners, sides, strict=True):
+        r0, c0 = int(r * size), int(c * size)
+        speed[r0:r0 + max(1, int(h * size)), c0:c0 + max(1, int(w * size))] = 0.0
+    return speed
+
+
+def build_grid(grid: str, size: int) -> tuple[np.ndarray, tuple[int, int], tuple[float, float]]:
+    """``(speed, source, spacing)`` of a benchmark grid."""
+    if grid == "paper2":
+        from tigrid.model.geometry import desired_arrival, path_of
+        from tigrid.model.scenario import load_scenario
+        from tigrid.planning.stg import object_stg
+
+        scenario = load_scenario(_repo_path(PAPER2))
+        obj = scenario.object("object1")
+        stg = object_stg(scenario, "object1", n_s=size, n_t=size)
+        speed = (~stg.forbidden).astype(np.float64)
+        k, m = stg.index(path_of(obj).length, desired_arrival(obj))
+        return speed, (int(k), _nearest_free(speed[k], int(m))), tuple(stg.spacing)
+    if grid == "random":
+        speed = random_rectangles(size)
+        return speed, (size - 1, _nearest_free(speed[-1], size // 2)), (1.0, 1.0)
+    raise ValueError(f"grid must be one of {', '.join(GRIDS)}, got {grid!r}")
+
+
+def _repo_path(path: str) -> Path:
+    p = Path(path)
+    if not p.exists():
+        beside = Path(__file__).resolve().parents[2] / path
+        if beside.exists():
+            return beside
+    return p
+
+
+def _nearest_free(row: np.ndarray, wanted: int) -> int:
+    free = np.flatnonzero(row > 0)
+    if free.size == 0:
+        raise ValueError("the goal line is entirely forbidden")
+    return int(free[np.argmin(np.abs(free - wanted))])
+
+
+# -- cases -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    """One worker's job: ``repeats`` timed solves of ``solver`` on ``grid`` at ``size``."""
+
+    grid: str
+    size: int
+    solver: str
+    threads: int
+    repeats: int
+
+
+def plan_cases(grids: Iterable[str], sizes: Iterable[int], solvers: Iterable[str],
+               threads: Iterable[int], repeats: int) -> list[Case]:
+    """Every case of a study: relax at each thread count, a serial solver once per size at
+    one thread. Arguments are checked here (ValueError naming the argument)."""
+    grids, sizes, solvers, threads = list(grids), list(sizes), list(solvers), list(threads)
+    if not grids or any(g not in GRIDS for g in grids):
+        raise ValueError(f"grids must be among {', '.join(GRIDS)}, got {grids}")
+    if not sizes or min(sizes) < 3:
+        raise ValueError(f"sizes must be integers >= 3, got {sizes}")
+    if not threads or min(threads) < 1:
+        raise ValueError(f"threads must be integers >= 1, got {threads}")
+    if not solvers or any(s not in SOLVERS for s in solvers):
+        raise ValueError(f"solvers must be among {', '.join(SOLVERS)}, got {solvers}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    return [Case(grid, size, solver, k, repeats)
+            for grid in grids for size in sizes for solver in solvers
+            for k in ((1,) if solver in SERIAL else threads)]
+
+
+# -- the worker --------------------------------------------------------------------------------
+
+
+def _skfmm(speed, source, spacing) -> Callable[[], tuple[np.ndarray, int | None]]:
+    """scikit-fmm's first-order travel time on the same problem (forbidden cells masked)."""
+    import skfmm
+
+    phi = np.ones_like(speed)
+    phi[source] = -1.0
+    phi = np.ma.MaskedArray(phi, mask=speed <= 0)
+    positive = np.where(speed > 0, speed, 1.0)
+
+    def run():
+        T = skfmm.travel_time(phi, positive, dx=list(spacing), order=1)
+        return np.ma.filled(T, np.inf), None
+
+    return run
+
+
+def run_worker(case: Case) -> list[dict]:
+    """Time one case in this process: build, init, one untimed solve, ``repeats`` solves."""
+    clock = time.perf_counter()
+    speed, source, spacing = build_grid(case.grid, case.size)
+    build_s = time.perf_counter() - clock
+    if case.solver == "skfmm":
+        init_s, backend = 0.0, "scikit-fmm"
+        solve = _skfmm(speed, source, spacing)
+    else:
+        from tigrid import runtime
+        from tigrid.planning.eikonal import solve as eikonal_solve
+
+        clock = time.perf_counter()
+        runtime.ensure_init()
+        init_s = time.perf_counter() - clock
+        backend = runtime.settings()["backend"]
+
+        def solve():
+            T, info = eikonal_solve(speed, source, spacing, solver=case.solver,
+                                    return_info=True, exact_shape=True)
+            return T, info["iterations"]
+
+    clock = time.perf_counter()
+    solve()
+    warmup_s = time.perf_counter() - clock
+    rows = []
+    for repeat in range(case.repeats):
+        clock = time.perf_counter()
+        T, iterations = solve()
+        seconds = time.perf_counter() - clock
+        finite = np.isfinite(T)
+        rows.append({
+            "grid": case.grid, "size": case.size, "n_s": speed.shape[0], "n_t": speed.shape[1],
+            "cells": int(speed.size), "solver": case.solver, "threads": case.threads,
+            "repeat": repeat, "seconds": seconds, "iterations": iterations,
+            "reached": int(finite.sum()), "t_max": float(T[finite].max()) if finite.any() else 0.0,
+            "warmup_s": warmup_s, "init_s": init_s, "build_s": build_s, "backend": backend,
+        })
+    return rows
+
+
+# -- the runner --------------------------------------------------------------------------------
+
+
+def run_case(case: Case, timeout: float | None = None) -> list[dict]:
+    """Run ``case`` in a fresh worker process with ``TIGRID_THREADS`` set."""
+    env = dict(os.environ, TIGRID_THREADS=str(case.threads))
+    # The worker imports this very package, also when it is not installed.
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    proc = subprocess.run([sys.executable, "-m", "tigrid.study.harness", "--worker",
+                           json.dumps(asdict(case))], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+    if proc.returncode != 0:
+        tail = " ".join(proc.stderr.strip().splitlines()[-3:])
+        raise RuntimeError(f"worker for {case.solver} on {case.grid} at size {case.size} with "
+                           f"{case.threads} thread(s) failed (exit {proc.returncode}): {tail}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def run_cases(cases: list[Case], progress: Callable[[int, int, str], None] | None = None
+              ) -> pd.DataFrame:
+    """Run every case; one row per timed solve (:data:`RUN_COLUMNS`).
+
+    ``progress(done, total, label)`` is called before each case and once at the end.
+    ``iterations`` is an integer column, empty for scikit-fmm (which does not count).
+    """
+    rows = []
+    for i, case in enumerate(cases):
+        if progress:
+            progress(i, len(cases), f"{case.grid} {case.solver} {case.size}^2, "
+                                    f"{case.threads} thread(s)")
+        rows += run_case(case)
+    if progress:
+        progress(len(cases), len(cases), "done")
+    runs = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
+    runs["iterations"] = runs["iterations"].astype("Int64")
+    return runs
+
+
+# -- the machine -------------------------------------------------------------------------------
+
+
+def load_average() -> tuple[float, float, float] | None:
+    """The 1, 5 and 15 minute load averages; None where the platform has none."""
+    try:
+        return os.getloadavg()
+    except (AttributeError, OSError):
+        return None
+
+
+def load_line(when: str = "start") -> str:
+    """Cores and load: the timings mean little on a machine that is busy otherwise."""
+    from tigrid import runtime
+
+    load = load_average()
+    shown = f"{load[0]:.2f}" if load else "unknown"
+    return f"cores available: {runtime.available_cores()}, load average (1 min) at {when}: {shown}"
+
+
+def machine_info() -> dict[str, str]:
+    """CPU, cores, versions and load of this machine, for a study's page."""
+    from importlib import metadata
+
+    from tigrid import runtime
+    from tigrid._version import __version__
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as handle:
+            cpu = next((line.split(":", 1)[1].strip() for line in handle
+                        if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    info = {"CPU": cpu, "cores (logical)": str(os.cpu_count()),
+            "cores available": str(runtime.available_cores()),
+            "platform": platform.platform(), "python": platform.python_version(),
+            "tigrid": __version__}
+    for package in ("numpy", "pandas", "taichi", "scikit-fmm"):
+        try:
+            info[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            info[package] = "not installed"
+    load = load_average()
+    if load:
+        # Other work on the machine shows in the spread; say how busy it was.
+        info["load average before (1, 5, 15 min)"] = ", ".join(f"{v:.2f}" for v in load)
+    return info
+
+
+class Progress:
+    """A one-line progress bar on stderr, redrawn with ``\\r``; call it as ``progress``."""
+
+    def __init__(self, width: int = 30, enabled: bool = True):
+        self.width, self.enabled = width, enabled
+        self.started = time.perf_counter()
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        if not self.enabled:
+            return
+        filled = int(self.width * done / max(total, 1))
+        elapsed = time.perf_counter() - self.started
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} "
+                         f"{elapsed:6.1f} s  {label:<40.40}")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tigrid.study.harness --worker CASE_JSON``: the worker entry point."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2 or argv[0] != "--worker":
+        print("usage: python -m tigrid.study.harness --worker CASE_JSON "
+              "(use `tigrid bench` or `tigrid scale`)", file=sys.stderr)
+        return 2
+    print(json.dumps(run_worker(Case(**json.loads(argv[1])))))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
