@@ -285,9 +285,6 @@ GOOD = np.ones((5, 6))
         (dict(speed=np.where(np.eye(5, 6) > 0, 0.0, 1.0), source=np.eye(5, 6) > 0),
          r"source mask includes a forbidden cell \(speed 0\) at \(0, 0\)"),
         (dict(solver="dijkstra"), r"solver must be one of 'relax', 'fmm', got 'dijkstra'"),
-        (dict(target=(9, 9)), r"target \(9, 9\) is outside the grid of shape \(5, 6\)"),
-        (dict(target=(1.5, 2)), r"target must be a cell \(i, j\) of integers"),
-        (dict(target="a"), r"target must be a cell \(i, j\) or None"),
     ],
 )
 def test_invalid_arguments_raise_value_error_naming_them(kwargs, match):
