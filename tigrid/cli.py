@@ -2,7 +2,7 @@
 
 One ``_cmd_<name>(args) -> int`` per subcommand, registered in :func:`build_parser`.
 Exit codes: 0 success, 2 bad input (one line on stderr), 3 a valid scenario with an
-infeasible object.
+infeasible object, 130 interrupted (``tigrid batch``: what finished is written).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_sce
 EXIT_VIOLATION = 1
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
+EXIT_INTERRUPTED = 130
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--objective", choices=[o.value for o in Objective])
     plan.add_argument("--regions", choices=[r.value for r in Regions])
     plan.add_argument("--ds", type=_positive_float, help="STG cell length (length units)")
+    _add_param_option(plan)
     _add_runtime_options(plan)
     plan.add_argument("--json", action="store_true", help="print the plan file to stdout too")
     plan.set_defaults(func=_cmd_plan)
@@ -78,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--plan", metavar="FILE",
                         help="report this plan file (compared with a fresh plan) instead of "
                              "planning now")
+    _add_param_option(report)
     _add_runtime_options(report)
     report.set_defaults(func=_cmd_report)
 
@@ -88,6 +91,33 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("-o", "--output", metavar="FILE",
                         help="file to write (atomically); default: standard output")
     export.set_defaults(func=_cmd_export)
+
+    batch = sub.add_parser(
+        "batch", help="plan many scenarios and parameter sweeps on a Dask cluster",
+        description="Each (scenario, parameter combination) is one Dask task. Results go "
+                    "to DIR: results.parquet/.csv (one row per task and controllable "
+                    "object), summary.parquet/.csv, index.html; a rerun with the same -o "
+                    "skips the tasks already finished.")
+    batch.add_argument("inputs", nargs="*", metavar="SCENARIO|DIR",
+                       help="scenario files, or directories of them (*.toml)")
+    batch.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2",
+                       help="sweep a [planning] key or an object key (every controllable "
+                            "object; NAME.KEY for one object); repeat for a cross product")
+    batch.add_argument("--scheduler", metavar="ADDRESS",
+                       help="run on this Dask scheduler (tcp://host:8786) instead of a "
+                            "local cluster")
+    batch.add_argument("--workers", type=_positive_int,
+                       help="worker processes of the local cluster (default: the cores)")
+    batch.add_argument("--threads", type=_positive_int,
+                       help="Taichi threads per worker (default: cores / workers)")
+    batch.add_argument("--task-timeout", type=_positive_float, metavar="S",
+                       help="seconds a task may take; past it, it is failed and its worker "
+                            "restarted (default: no limit)")
+    batch.add_argument("--keep-plans", action="store_true",
+                       help="also write each task's plan file into DIR/plans/")
+    batch.add_argument("-o", "--output", metavar="DIR", default="reports/batch",
+                       help="directory for the results (default: reports/batch)")
+    batch.set_defaults(func=_cmd_batch)
 
     scale = sub.add_parser("scale", help="time the relaxation against fast marching by grid size")
     scale.add_argument("--sizes", type=_int_list, default="256,512,1024",
@@ -198,6 +228,26 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _add_param_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                        help="set a [planning] key or an object key (every controllable "
+                             "object; NAME.KEY for one object), as if written in the file")
+
+
+def _load(args: argparse.Namespace) -> Scenario:
+    """The scenario of ``args.scenario`` with its ``--param`` values set."""
+    from tigrid.model.overrides import Param, load_variant
+
+    values = {}
+    for text in args.param:
+        param = Param.parse(text)
+        if len(param.values) > 1:
+            raise ScenarioError(f"--param {text}: one value per key here (sweeps are for "
+                                f"tigrid batch)")
+        values[param.key] = param.values[0]
+    return load_variant(args.scenario, values)
+
+
 def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arch", help="Taichi backend: cpu (default), cuda, vulkan, metal, gpu")
     parser.add_argument("--threads", type=int, help="CPU threads (default: all cores)")
@@ -216,7 +266,7 @@ def _configure_runtime(arch: str | None, threads: int | None) -> None:
 def _cmd_plan(args: argparse.Namespace) -> int:
     from tigrid import pipeline
 
-    scenario = load_scenario(args.scenario)
+    scenario = _load(args)
     _configure_runtime(args.arch, args.threads)
     check_writable(args.output)  # before the work, not after it
     # The planner verifies every object it plans; the plan file needs nothing more.
@@ -301,7 +351,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from tigrid import pipeline
     from tigrid.report import build_report
 
-    scenario = load_scenario(args.scenario)
+    scenario = _load(args)
     _configure_runtime(args.arch, args.threads)
     out_dir = args.output or os.path.join("reports", scenario.name)
     result = pipeline.run(scenario, plan_file=args.plan)
@@ -339,6 +389,36 @@ def _cmd_export(args: argparse.Namespace) -> int:
               file=sys.stderr)
     else:
         sys.stdout.write(text)
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from tigrid.model.overrides import Param
+    from tigrid.study import batch
+
+    params = [Param.parse(text) for text in args.param]
+    if not args.inputs:
+        raise ScenarioError("tigrid batch: no scenarios (give files or directories)")
+    tasks = batch.expand(batch.scenario_files(args.inputs), params)
+    check_writable(args.output)
+    command = " ".join(["tigrid", "batch", *sys.argv[2:]]) if sys.argv[1:2] == ["batch"] else ""
+    with batch.open_cluster(args.scheduler, args.workers, args.threads) as client:
+        workers = len(client.scheduler_info(n_workers=-1)["workers"])
+        print(f"{len(tasks)} task(s) on {workers} worker(s) at {client.scheduler.address}; "
+              f"{batch.dashboard_line(client)}", file=sys.stderr)
+        result = batch.run_batch(tasks, args.output, client, timeout=args.task_timeout,
+                                 keep_plans=args.keep_plans, progress=sys.stderr,
+                                 command=command)
+    summary = pd.read_csv(result.paths["summary_csv"])
+    if len(summary):
+        shown = summary[["params", "tasks", "failed_tasks", "success_rate", "delay_p50",
+                         "delay_p90", "clearance_min"]]
+        print(shown.to_string(index=False, na_rep="-", float_format="{:.3g}".format))
+    print(f"{result.ran} task(s) run, {result.skipped} already finished, {result.failed} "
+          f"failed, in {result.wall_s:.1f} s")
+    print(f"results: {result.paths['results']} (and .csv)\npage: {result.paths['html']}")
+    if result.interrupted:
+        print("tigrid: interrupted: the finished tasks are written; rerun the same command "
+              "to go on", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 

@@ -120,6 +120,17 @@ def load_scenario(path: str | Path) -> Scenario:
         For a missing or unreadable file, a TOML syntax error (with its line) and every
         invalid value; the message names the file, the object and the key.
     """
+    return parse_scenario(read_toml(path), source=str(path))
+
+
+def read_toml(path: str | Path) -> dict:
+    """The decoded TOML of a scenario file, not yet validated (see :func:`parse_scenario`).
+
+    Raises
+    ------
+    ScenarioError
+        For a missing or unreadable file, text that is not UTF-8 and a TOML syntax error.
+    """
     source = str(path)
     try:
         text = Path(path).read_bytes().decode("utf-8")
@@ -129,10 +140,9 @@ def load_scenario(path: str | Path) -> Scenario:
         message = f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})"
         raise ScenarioError(message) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: invalid TOML: {exc}") from None
-    return parse_scenario(data, source=source)
 
 
 def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:

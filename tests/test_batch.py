@@ -1,0 +1,235 @@
+"""tigrid batch on a real Dask LocalCluster of worker processes (issue 12).
+
+One cluster of 2 single-threaded worker processes serves the module; the fault test
+restarts and kills its workers on purpose, so it runs last. Planning functions that inject
+faults are defined here and shipped to the workers by value (cloudpickle), since the
+workers cannot import this test module.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cloudpickle
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from tigrid.cli import main
+from tigrid.model.overrides import Param
+from tigrid.study import batch
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+@pytest.fixture(scope="module")
+def client():
+    with batch.open_cluster(workers=2) as client:
+        yield client
+
+
+def _copy(tmp_path: Path, name: str, source: str = "shallow_crossing.toml") -> str:
+    """A copy of a bundled scenario under another scenario name."""
+    text = (SCENARIOS / source).read_text()
+    text = re.sub(r'^name = ".*"$', f'name = "{name}"', text, count=1, flags=re.M)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_sweep_rows_equal_sequential_tigrid_plan(client, tmp_path):
+    files = [str(SCENARIOS / "shallow_crossing.toml"), str(SCENARIOS / "overtake.toml")]
+    tasks = batch.expand(files, [Param.parse("a_max=3,8"), Param.parse("objective=on_time")])
+    assert len(tasks) == 4
+    out = tmp_path / "out"
+    result = batch.run_batch(tasks, out, client, keep_plans=True)
+    assert (result.ran, result.failed, result.interrupted) == (4, 0, False)
+    rows = pd.read_parquet(out / "results.parquet")
+    assert len(rows) == 4  # one controllable object each
+    for task in tasks:
+        args = [arg for key, value in task.params for arg in ("--param", f"{key}={value}")]
+        reference = tmp_path / f"{task.id}.json"
+        assert main(["plan", task.file, *args, "-o", str(reference)]) == 0
+        expected = json.loads(reference.read_text())
+        got = json.loads((out / "plans" / f"{task.id}.json").read_text())
+        for mine, theirs in zip(got["objects"], expected["objects"], strict=True):
+            assert mine["status"] == theirs["status"]
+            assert mine["samples"] == theirs["samples"]
+        (obj,) = [o for o in expected["objects"] if o["controllable"]]
+        (row,) = rows[rows["task"] == task.id].to_dict("records")
+        assert row["params"] == task.label and row["status"] == obj["status"]
+        assert row["worker"].startswith("tcp://")
+        for column, key in (("arrival", "arrival"), ("delay", "delay"),
+                            ("desired_arrival", "desired_arrival"), ("max_abs_a", "max_abs_a"),
+                            ("min_clearance", "min_clearance")):
+            assert row[column] == pytest.approx(obj[key], rel=0, abs=0), column
+
+
+def test_files_have_the_documented_columns(client, tmp_path):
+    tasks = batch.expand([str(SCENARIOS / "paper_example2.toml")], [])
+    batch.run_batch(tasks, tmp_path, client)
+    documented = _readme_columns("results")
+    assert documented == list(batch.RESULT_COLUMNS)
+    assert pq.read_schema(tmp_path / "results.parquet").names == documented
+    assert list(pd.read_csv(tmp_path / "results.csv").columns) == documented
+    summary = _readme_columns("summary")
+    assert summary == list(batch.SUMMARY_COLUMNS)
+    assert pq.read_schema(tmp_path / "summary.parquet").names == summary
+    assert list(pd.read_csv(tmp_path / "summary.csv").columns) == summary
+    rows = pd.read_parquet(tmp_path / "results.parquet")
+    assert list(rows["object"]) == [o.name for o in tasks[0].scenario.controllable()]
+    assert len(rows) == 2
+    assert (rows["max_abs_jerk"] >= 0).all() and rows["total_s"].gt(0).all()
+
+
+def _readme_columns(table: str) -> list[str]:
+    """The column names listed in the README's table of ``table`` (results or summary)."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index(f"<!-- batch {table} columns -->")
+    end = text.index("<!-- end -->", start)
+    return re.findall(r"^\| `([a-z_0-9]+)` \|", text[start:end], flags=re.M)
+
+
+def _fails_for(failing):
+    """A planning function that fails the scenarios named in ``failing`` (name -> fault)."""
+
+    def plan(scenario):
+        from tigrid.planning.planner import plan as tigrid_plan
+
+        fault = failing.get(scenario.name)
+        if fault == "raise":
+            raise RuntimeError("injected fault")
+        if fault == "hang":
+            time.sleep(60)
+        if fault == "kill":
+            os._exit(1)
+        return tigrid_plan(scenario)
+
+    return plan
+
+
+def test_resume_skips_finished_tasks_and_reruns_failed_ones(client, tmp_path):
+    files = [_copy(tmp_path, f"s{i}") for i in range(3)]
+    out = tmp_path / "out"
+    first = batch.run_batch(batch.expand(files[:2], []), out, client,
+                            plan=_fails_for({"s1": "raise"}))
+    assert (first.ran, first.failed) == (2, 1)
+    # Now every plan raises: the finished task must not run again, the rest must.
+    second = batch.run_batch(batch.expand(files, []), out, client,
+                             plan=_fails_for({f"s{i}": "raise" for i in range(3)}))
+    assert (second.tasks, second.skipped, second.ran, second.failed) == (3, 1, 2, 2)
+    rows = pd.read_csv(out / "results.csv").set_index("scenario")
+    assert rows.loc["s0", "status"] == "unchanged" or rows.loc["s0", "status"] == "planned"
+    assert rows.loc["s1", "status"] == rows.loc["s2", "status"] == "failed"
+    assert len(batch.Journal(out).read()) == 3
+
+
+def test_bad_param_is_one_line_before_any_task(tmp_path, capsys):
+    out = tmp_path / "never"
+    scenario = str(SCENARIOS / "overtake.toml")
+    for param, message in (
+            ("a_max=2,-1", r"overtake.toml \[a_max=-1\]: object 'robot': key 'a_max': "
+                           r"must be > 0"),
+            ("amax=2", r"unknown key 'amax' \(did you mean 'a_max'\?\)"),
+            ("robt.v_max=20", r"no object named 'robt' \(did you mean 'robot'\?\)"),
+            ("objective=soon", r"key 'objective': must be one of")):
+        assert main(["batch", scenario, "--param", param, "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and re.search(message, err), err
+    assert not out.exists()
+
+
+def test_param_values_and_targets(tmp_path):
+    assert Param.parse("a_max=2,4.5").values == (2, 4.5)
+    assert Param.parse("objective=earliest,on_time").values == ("earliest", "on_time")
+    assert Param.parse('after_goal="stay"').values == ("stay",)
+    (task,) = batch.expand([str(SCENARIOS / "paper_example1.toml")],
+                           [Param.parse("object2.radius=3"), Param.parse("v_max=40"),
+                            Param.parse("planning.sample_dt=0.02")])
+    objects = {o.name: o for o in task.scenario.objects}
+    assert objects["object2"].radius == 3 and objects["object1"].radius != 3
+    # An unqualified object key sets every controllable object, never an obstacle.
+    assert all(o.v_max == 40 for o in task.scenario.controllable())
+    assert all(o.v_max is None for o in task.scenario.uncontrolled())
+    assert task.scenario.planning.sample_dt == 0.02
+    assert task.command() == ("tigrid report " + str(SCENARIOS / "paper_example1.toml") +
+                              " --param object2.radius=3 --param v_max=40 "
+                              "--param planning.sample_dt=0.02")
+
+
+def test_plan_param_equals_the_edited_file(tmp_path):
+    # `tigrid plan --param` must plan exactly what the file with that value plans.
+    edited = (SCENARIOS / "overtake.toml").read_text().replace("a_max = 6.0", "a_max = 3.0")
+    assert edited != (SCENARIOS / "overtake.toml").read_text()
+    (tmp_path / "edited.toml").write_text(edited)
+    assert main(["plan", str(tmp_path / "edited.toml"), "-o", str(tmp_path / "a.json")]) == 0
+    assert main(["plan", str(SCENARIOS / "overtake.toml"), "--param", "a_max=3",
+                 "-o", str(tmp_path / "b.json")]) == 0
+    a, b = (json.loads((tmp_path / f"{n}.json").read_text()) for n in "ab")
+    assert [o["samples"] for o in a["objects"]] == [o["samples"] for o in b["objects"]]
+
+
+def test_scheduler_started_outside(tmp_path):
+    dask = Path(sys.executable).parent / "dask"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    address_file = tmp_path / "scheduler.json"
+    started = []
+    try:
+        started.append(subprocess.Popen(
+            [str(dask), "scheduler", "--port", "0", "--no-dashboard", "--scheduler-file",
+             str(address_file)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not address_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(address_file.read_text())["address"]
+        started.append(subprocess.Popen(
+            [str(dask), "worker", address, "--nthreads", "1", "--no-dashboard"], env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        out = tmp_path / "out"
+        assert main(["batch", str(SCENARIOS / "shallow_crossing.toml"), "--param",
+                     "a_max=4,6", "--scheduler", address, "-o", str(out)]) == 0
+        rows = pd.read_csv(out / "results.csv")
+        assert sorted(rows["params"]) == ["a_max=4", "a_max=6"]
+        assert set(rows["status"]) <= {"planned", "unchanged"}
+        assert rows["worker"].nunique() == 1 and rows["worker"][0].startswith("tcp://")
+    finally:
+        for proc in reversed(started):
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
+    # Last in the module: it restarts one worker and kills another twice.
+    names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]
+    files = [_copy(tmp_path, name) for name in names]
+    before = set(client.scheduler_info(n_workers=-1)["workers"])
+    out = tmp_path / "out"
+    result = batch.run_batch(batch.expand(files, []), out, client, timeout=3.0,
+                             plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
+    assert (result.ran, result.failed) == (8, 3)
+    rows = pd.read_csv(out / "results.csv").set_index("scenario")
+    assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
+    assert rows.loc["hang", "reason"] == "timed out after 3 s (--task-timeout)"
+    assert "KilledWorker" in rows.loc["kill", "reason"]
+    assert set(rows.loc[[n for n in names if n.startswith("ok")], "status"]) <= \
+        {"planned", "unchanged"}
+    assert np.isfinite(rows.loc["ok0", "arrival"])
+    # The hung task's worker was restarted (a new process), so its sleep really ended.
+    after = set(client.scheduler_info(n_workers=-1)["workers"])
+    assert rows.loc["hang", "worker"] in before and rows.loc["hang", "worker"] not in after
+    page = (out / "index.html").read_text()
+    assert "RuntimeError: injected fault" in page and "timed out after 3 s" in page
+    assert f"tigrid report {files[1]}" in page

@@ -1,0 +1,652 @@
+"""``tigrid batch``: many scenarios and parameter sweeps, one Dask task per plan.
+
+A batch is the cross product of scenario files and ``--param`` values (:func:`expand`);
+each (scenario, parameter combination) is one :class:`Task`, planned by :func:`run_task` on
+a Dask worker process. :func:`open_cluster` starts a ``distributed.LocalCluster`` of
+single-threaded worker processes (or connects to a running scheduler) and gives every
+worker its share of the cores for Taichi, initialised once per process by a worker plugin.
+:func:`run_batch` submits the tasks, journals every finished one in ``DIR/tasks.jsonl``
+as it arrives (so a rerun skips it, and Ctrl-C loses nothing finished) and writes the
+results (:data:`RESULT_COLUMNS`, Parquet and CSV), the summary by parameter combination
+(:data:`SUMMARY_COLUMNS`) and ``DIR/index.html``.
+
+Faults are results, not crashes: a task that raises, runs past its timeout (its worker is
+restarted, so the hung computation really stops) or kills its worker (Dask's
+``KilledWorker`` once ``allowed-failures`` retries are spent) gives rows with status
+``failed`` and the reason, and the batch goes on.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import shlex
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+from urllib.parse import urlparse
+
+import numpy as np
+import pandas as pd
+
+from tigrid._version import __version__
+from tigrid.errors import ScenarioError
+from tigrid.files import check_writable, write_atomic
+from tigrid.model import overrides
+from tigrid.model.plan import Plan, Status
+from tigrid.model.scenario import Scenario, parse_scenario, read_toml
+
+# One row per (task, controllable object), in this order (documented in the README).
+STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
+RESULT_COLUMNS = ("task", "file", "scenario", "params", "object", "priority", "status",
+                  "reason", "desired_arrival", "arrival", "delay", "max_abs_a", "max_abs_jerk",
+                  "min_clearance", *STAGES, "task_s", "worker")
+SUMMARY_COLUMNS = ("params", "tasks", "failed_tasks", "objects", "success_rate", "infeasible",
+                   "failed", "delay_p50", "delay_p90", "delay_max", "clearance_min",
+                   "clearance_p10", "clearance_p50", "total_s_p50", "task_s_p50")
+FAILED = "failed"  # the status of every row of a task that gave no plan
+# Worker deaths a task may cause before it is failed (Dask's default is 3).
+ALLOWED_FAILURES = 1
+JOURNAL = "tasks.jsonl"
+
+log = logging.getLogger(__name__)
+
+
+# -- tasks -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Task:
+    """One (scenario file, parameter combination): one plan.
+
+    Attributes
+    ----------
+    id : str
+        12 hex digits from the file, the overridden scenario and tigrid's version: the
+        same task in a rerun has the same id.
+    file : str
+        The scenario file as given.
+    params : tuple of (str, value)
+        The overrides, in ``--param`` order.
+    scenario : Scenario
+        The validated scenario with the overrides set.
+    """
+
+    id: str
+    file: str
+    params: tuple[tuple[str, Any], ...]
+    scenario: Scenario = field(repr=False)
+
+    @property
+    def label(self) -> str:
+        """The parameter combination as ``--param`` text (``a_max=2 objective=earliest``)."""
+        return overrides.label(dict(self.params))
+
+    def command(self, verb: str = "report") -> str:
+        """The shell command that plans (or reports) this task alone."""
+        words = ["tigrid", verb, self.file]
+        for key, value in self.params:
+            words += ["--param", f"{key}={overrides.format_value(value)}"]
+        return shlex.join(words)
+
+
+def scenario_files(inputs: Sequence[str | os.PathLike]) -> list[str]:
+    """The scenario files named by ``inputs``: files as given, directories' ``*.toml``."""
+    files: list[str] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.glob("*.toml"))
+            if not found:
+                raise ScenarioError(f"{item}: no scenario files (*.toml) in this directory")
+            files += [str(p) for p in found]
+        elif path.exists():
+            files.append(str(path))
+        else:
+            raise ScenarioError(f"{item}: no such scenario file or directory")
+    return files
+
+
+def expand(files: Sequence[str], params: Sequence[overrides.Param]) -> list[Task]:
+    """Every (file, parameter combination) task, validated before anything runs.
+
+    Raises
+    ------
+    ScenarioError
+        For an unreadable file or a value the scenario format refuses, naming the file,
+        the overrides, the object and the key.
+    """
+    keys = [p.key for p in params]
+    if len(set(keys)) < len(keys):
+        raise ScenarioError(f"--param: a key given twice: {', '.join(keys)}")
+    tasks, seen = [], set()
+    for file in files:
+        raw = read_toml(file)
+        for values in itertools.product(*(p.values for p in params)):
+            combination = dict(zip(keys, values, strict=True))
+            source = f"{file} [{overrides.label(combination)}]" if combination else file
+            changed = overrides.apply(raw, combination, source)
+            scenario = parse_scenario(changed, source=source)
+            digest = hashlib.sha256(json.dumps(
+                {"file": file, "scenario": changed, "tigrid": __version__},
+                sort_keys=True, default=str).encode()).hexdigest()[:12]
+            if digest not in seen:
+                seen.add(digest)
+                tasks.append(Task(digest, file, tuple(combination.items()), scenario))
+    return tasks
+
+
+# -- one task, on a worker ---------------------------------------------------------------
+
+# Taichi compiles kernels only on the thread that initialised it, so a worker process plans
+# on one thread of its own, for all its tasks: also one plan at a time per process, whatever
+# the worker's thread count; and a task can wait for it with a timeout.
+_PLANNER_THREAD: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _planner_thread() -> concurrent.futures.ThreadPoolExecutor:
+    global _PLANNER_THREAD
+    if _PLANNER_THREAD is None:
+        _PLANNER_THREAD = concurrent.futures.ThreadPoolExecutor(1, "tigrid-planner")
+    return _PLANNER_THREAD
+
+
+def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
+             plan: Callable[[Scenario], Plan] | None = None) -> dict:
+    """Plan ``task`` and return its journal record.
+
+    On a Dask worker the plan runs on the worker's planner thread (see
+    :func:`open_cluster`); elsewhere, in the calling thread, without a timeout.
+
+    Parameters
+    ----------
+    task : Task
+    timeout : float, optional
+        Seconds the planning may take; past it the record says ``timed out`` and asks
+        for this worker to be restarted (``restart``), since a running kernel cannot be
+        stopped from Python.
+    keep_plan : bool
+        Put the plan file's text in the record (``plan``).
+    plan : callable, optional
+        Scenario -> Plan; tigrid's planner by default.
+
+    Returns
+    -------
+    dict
+        ``task``, ``ok``, ``reason``, ``rows`` (one per controllable object),
+        ``task_s``, ``worker``, ``restart`` and ``plan``.
+    """
+    if plan is None:
+        from tigrid.planning.planner import plan
+    worker = _worker_address()
+    record = {"task": task.id, "ok": False, "reason": None, "rows": [], "task_s": math.nan,
+              "worker": worker or f"pid {os.getpid()}", "restart": False, "plan": None}
+    clock = time.perf_counter()
+    try:
+        if worker:
+            result, record["task_s"] = _planner_thread().submit(
+                _timed, plan, task.scenario).result(timeout)
+        else:
+            result, record["task_s"] = _timed(plan, task.scenario)
+        record["ok"] = True
+        record["rows"] = plan_rows(task, result, record["worker"])
+        if keep_plan:
+            record["plan"] = result.to_json()
+    except concurrent.futures.TimeoutError:
+        record["reason"] = f"timed out after {timeout:g} s (--task-timeout)"
+        record["restart"] = True
+    except Exception as exc:  # a fault in one task is its result, not the batch's end
+        record["reason"] = _one_line(exc)
+    if not record["ok"]:
+        record["task_s"] = time.perf_counter() - clock
+        record["rows"] = failed_rows(task, record["reason"], record["worker"], record["task_s"])
+    return record
+
+
+def _timed(plan: Callable[[Scenario], Plan], scenario: Scenario) -> tuple[Plan, float]:
+    """The plan and its seconds, timed where it runs."""
+    clock = time.perf_counter()
+    return plan(scenario), time.perf_counter() - clock
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _worker_address() -> str | None:
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):  # not on a Dask worker: the sequential reference
+        return None
+
+
+def plan_rows(task: Task, plan: Plan, worker: str) -> list[dict]:
+    """The result rows of a planned task: one per controllable object."""
+    stages = {key: float(plan.timings.get(key, 0.0)) for key in STAGES}
+    rows = []
+    for obj in plan.objects:
+        if not obj.controllable:
+            continue
+        clearance = obj.min_clearance
+        rows.append({
+            "task": task.id, "file": task.file, "scenario": task.scenario.name,
+            "params": task.label, "object": obj.name, "priority": obj.priority,
+            "status": obj.status.value, "reason": obj.reason,
+            "desired_arrival": obj.desired_arrival, "arrival": obj.arrival, "delay": obj.delay,
+            "max_abs_a": obj.max_abs_a, "max_abs_jerk": max_abs_jerk(obj.samples),
+            "min_clearance": clearance if math.isfinite(clearance) else math.nan,
+            **stages, "task_s": math.nan, "worker": worker,
+        })
+    return rows
+
+
+def failed_rows(task: Task, reason: str, worker: str, task_s: float) -> list[dict]:
+    """The rows of a task that gave no plan: status ``failed`` for each object."""
+    return [{
+        "task": task.id, "file": task.file, "scenario": task.scenario.name,
+        "params": task.label, "object": obj.name, "priority": obj.priority,
+        "status": FAILED, "reason": reason, **dict.fromkeys(RESULT_COLUMNS[8:-2], math.nan),
+        "task_s": task_s, "worker": worker,
+    } for obj in task.scenario.controllable()]
+
+
+def max_abs_jerk(samples) -> float:
+    """Largest |jerk| of the sampled motion.
+
+    From the samples' jerk where the plan carries one, else from ``a`` (constant from a
+    sample to the next): the change between neighbouring intervals over the time between
+    their midpoints. A profile whose acceleration jumps then shows that jump over one
+    sample step.
+    """
+    jerk = getattr(samples, "j", None)
+    if jerk is not None:
+        return float(np.abs(jerk).max()) if len(jerk) else 0.0
+    a, t = samples.a[:-1], samples.t
+    if a.size < 2:
+        return 0.0
+    mid = 0.5 * (t[:-1] + t[1:])
+    return float(np.abs(np.diff(a) / np.diff(mid)).max())
+
+
+# -- the cluster -------------------------------------------------------------------------
+
+
+def _worker_plugin_class():
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class TaichiOnWorker(WorkerPlugin):
+        """Initialise Taichi once per worker process with that worker's share of the cores.
+
+        ``per_host`` counts the worker processes on each host; a worker takes its host's
+        cores / that count (at least 1), unless its environment sets ``TIGRID_THREADS``.
+        """
+
+        name = "tigrid-taichi"
+
+        def __init__(self, per_host: dict[str, int]):
+            self.per_host = per_host
+
+        def setup(self, worker) -> None:
+            from tigrid import runtime
+
+            if not os.environ.get("TIGRID_THREADS", "").strip():
+                host = urlparse(worker.address).hostname or ""
+                share = max(1, runtime.available_cores() // self.per_host.get(host, 1))
+                with contextlib.suppress(RuntimeError):  # already initialised: keep it
+                    runtime.configure(threads=share)
+            _planner_thread().submit(runtime.ensure_init).result()
+
+    return TaichiOnWorker
+
+
+@contextlib.contextmanager
+def open_cluster(scheduler: str | None = None, workers: int | None = None,
+                 threads: int | None = None) -> Iterator[Any]:
+    """A ``distributed.Client``: on a new ``LocalCluster`` or on ``scheduler``.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:8786``); its workers are used as
+        they are. Without it, a ``LocalCluster`` of ``workers`` single-threaded worker
+        processes is started here and stopped on exit.
+    workers : int, optional
+        Worker processes of the local cluster (default: the cores available).
+    threads : int, optional
+        Taichi threads per worker (default: the host's cores / its worker processes).
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    from tigrid import runtime
+
+    with contextlib.ExitStack() as stack:
+        if scheduler:
+            client = stack.enter_context(Client(scheduler, timeout="10s"))
+        else:
+            n = workers or runtime.available_cores()
+            stack.enter_context(dask.config.set(
+                {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}))
+            env = {"TIGRID_THREADS": str(threads)} if threads else {}
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True,
+                dashboard_address=":0" if _has_dashboard() else None,
+                silence_logs=logging.ERROR, env=env))
+            client = stack.enter_context(Client(cluster))
+        per_host: dict[str, int] = {}
+        for info in client.scheduler_info(n_workers=-1)["workers"].values():
+            host = urlparse(info["host"] if "://" in info["host"] else
+                            f"tcp://{info['host']}").hostname or ""
+            per_host[host] = per_host.get(host, 0) + 1
+        client.register_plugin(_worker_plugin_class()(per_host))
+        yield client
+
+
+def _has_dashboard() -> bool:
+    try:
+        import bokeh  # noqa: F401  (the dashboard needs it; Dask does not)
+    except ImportError:
+        return False
+    return True
+
+
+def dashboard_line(client) -> str:
+    """Where the Dask dashboard is, or why there is none."""
+    link = client.dashboard_link if (client.cluster is None or _has_dashboard()) else None
+    if link:
+        return f"dashboard: {link}"
+    return "dashboard: not available (it needs bokeh: pip install 'tigrid[dashboard]')"
+
+
+# -- the batch ---------------------------------------------------------------------------
+
+
+@dataclass
+class BatchResult:
+    """What :func:`run_batch` did; ``paths`` keyed ``results``, ``results_csv``,
+    ``summary``, ``summary_csv``, ``html``."""
+
+    tasks: int
+    ran: int
+    skipped: int
+    failed: int
+    wall_s: float
+    interrupted: bool
+    paths: dict[str, Path]
+
+
+class Journal:
+    """``DIR/tasks.jsonl``: one JSON record per finished task, appended as it finishes.
+
+    A line cut short by a crash is ignored on reading; the newest record of a task wins.
+    """
+
+    def __init__(self, out_dir: str | os.PathLike):
+        self.path = Path(out_dir) / JOURNAL
+
+    def read(self) -> dict[str, dict]:
+        records: dict[str, dict] = {}
+        if not self.path.exists():
+            return records
+        for line in self.path.read_text(encoding="utf-8").splitlines():
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(record, dict) and "task" in record:
+                records[record["task"]] = record
+        return records
+
+    def append(self, record: dict) -> None:
+        line = json.dumps({k: v for k, v in record.items() if k != "plan"},
+                          allow_nan=True, default=str) + "\n"
+        # One write on an O_APPEND descriptor: a whole line or, after a crash, a cut one.
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        try:
+            os.write(fd, line.encode("utf-8"))
+        finally:
+            os.close(fd)
+
+
+def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
+              timeout: float | None = None, keep_plans: bool = False,
+              plan: Callable[[Scenario], Plan] | None = None,
+              progress: TextIO | None = None, command: str = "") -> BatchResult:
+    """Run ``tasks`` on ``client``'s cluster, skipping those ``out_dir`` already holds.
+
+    Every finished task is journalled at once; on return (also after Ctrl-C, which
+    cancels what is left and sets ``interrupted``) the result files are written from
+    the journal for the tasks of this batch that finished.
+
+    Parameters
+    ----------
+    tasks : sequence of Task
+    out_dir : path
+        Created if missing.
+    client : distributed.Client
+    timeout : float, optional
+        Seconds per task (``--task-timeout``).
+    keep_plans : bool
+        Also write ``out_dir/plans/<task>.json``.
+    plan : callable, optional
+        Scenario -> Plan run by each task; tigrid's planner by default.
+    progress : text stream, optional
+        Where the progress bar goes (a terminal: redrawn in place).
+    command : str
+        The command line, shown on the page.
+    """
+    out = Path(out_dir)
+    check_writable(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if keep_plans:
+        (out / "plans").mkdir(exist_ok=True)
+    journal = Journal(out)
+    done = {tid: r for tid, r in journal.read().items() if r.get("ok")}
+    todo = [t for t in tasks if t.id not in done]
+    bar = Progress(len(tasks), len(tasks) - len(todo), progress)
+    by_key = {}
+    clock = time.perf_counter()
+    ran = failed = 0
+    interrupted = False
+    from distributed import as_completed
+
+    futures = []
+    try:
+        for task in todo:
+            future = client.submit(run_task, task, timeout, keep_plans, plan,
+                                   key=f"tigrid-plan-{task.id}", pure=False)
+            by_key[future.key] = task
+            futures.append(future)
+        for future in as_completed(futures):
+            task = by_key[future.key]
+            record = _record(future, task)
+            future.release()
+            if record.pop("restart", False):
+                _restart(client, record["worker"])
+            if keep_plans and record.get("plan"):
+                write_atomic(out / "plans" / f"{task.id}.json", record["plan"])
+            journal.append(record)
+            ran += 1
+            failed += not record["ok"]
+            bar.update(ok=record["ok"])
+    except KeyboardInterrupt:
+        interrupted = True
+        client.cancel([f for f in futures if not f.done()])
+    finally:
+        bar.close()
+    wall = time.perf_counter() - clock
+    paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=wall)
+    return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed, wall, interrupted, paths)
+
+
+def _record(future, task: Task) -> dict:
+    """The task's record, also when Dask gave up on it (its worker died)."""
+    from distributed import KilledWorker
+
+    try:
+        return future.result()
+    except KilledWorker:
+        reason = (f"its worker died {ALLOWED_FAILURES + 1} time(s) while running it "
+                  f"(KilledWorker)")
+    except Exception as exc:  # an engine fault reported for this task
+        reason = f"engine: {_one_line(exc)}"
+    return {"task": task.id, "ok": False, "reason": reason,
+            "rows": failed_rows(task, reason, "", math.nan), "task_s": math.nan,
+            "worker": "", "restart": False, "plan": None}
+
+
+def _restart(client, worker: str) -> None:
+    """Restart a worker whose task timed out: its kernel cannot be stopped otherwise."""
+    try:
+        client.restart_workers([worker], raise_for_error=False)
+    except Exception as exc:  # the batch goes on on the other workers
+        log.warning("could not restart worker %s: %s", worker, exc)
+
+
+def run_sequential(tasks: Sequence[Task], plan: Callable[[Scenario], Plan] | None = None
+                   ) -> list[dict]:
+    """The records of ``tasks`` planned one after the other in this process (a reference
+    for the engine's overhead and speed-up; no timeout, no journal)."""
+    return [run_task(task, None, False, plan) for task in tasks]
+
+
+# -- results -----------------------------------------------------------------------------
+
+
+def results_table(records: Sequence[dict]) -> pd.DataFrame:
+    """One row per (task, controllable object), columns :data:`RESULT_COLUMNS`."""
+    rows = []
+    for record in records:
+        for row in record["rows"]:
+            rows.append({**row, "task_s": record.get("task_s", math.nan),
+                         "worker": row.get("worker") or record.get("worker", "")})
+    table = pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
+    for column in ("desired_arrival", "arrival", "delay", "max_abs_a", "max_abs_jerk",
+                   "min_clearance", *STAGES, "task_s"):
+        table[column] = pd.to_numeric(table[column], errors="coerce").astype(float)
+    table["priority"] = table["priority"].astype("Int64")
+    for column in ("task", "file", "scenario", "params", "object", "status", "reason", "worker"):
+        table[column] = table[column].astype("string")
+    return table
+
+
+def summarize(results: pd.DataFrame) -> pd.DataFrame:
+    """One row per parameter combination, columns :data:`SUMMARY_COLUMNS`.
+
+    ``success_rate``: the share of objects planned or unchanged; ``delay_*`` and
+    ``clearance_*``: quantiles over those objects; ``failed``: objects of failed tasks.
+    """
+    out = []
+    for params, group in results.groupby("params", sort=False, dropna=False):
+        ok = group[group["status"].isin([Status.PLANNED.value, Status.UNCHANGED.value])]
+        delay, clearance = ok["delay"].dropna(), ok["min_clearance"].dropna()
+        per_task = group.drop_duplicates("task")
+
+        def q(series, p):
+            return float(series.quantile(p)) if len(series) else math.nan
+
+        out.append({
+            "params": params, "tasks": int(per_task.shape[0]),
+            "failed_tasks": int((per_task["status"] == FAILED).sum()),
+            "objects": int(group.shape[0]),
+            "success_rate": len(ok) / len(group) if len(group) else math.nan,
+            "infeasible": int((group["status"] == Status.INFEASIBLE.value).sum()),
+            "failed": int((group["status"] == FAILED).sum()),
+            "delay_p50": q(delay, 0.5), "delay_p90": q(delay, 0.9),
+            "delay_max": float(delay.max()) if len(delay) else math.nan,
+            "clearance_min": float(clearance.min()) if len(clearance) else math.nan,
+            "clearance_p10": q(clearance, 0.1), "clearance_p50": q(clearance, 0.5),
+            "total_s_p50": q(per_task["total_s"].dropna(), 0.5),
+            "task_s_p50": q(per_task["task_s"].dropna(), 0.5),
+        })
+    return pd.DataFrame(out, columns=list(SUMMARY_COLUMNS))
+
+
+def write_outputs(out_dir: str | os.PathLike, tasks: Sequence[Task], records: dict[str, dict],
+                  *, command: str = "", wall_s: float = math.nan) -> dict[str, Path]:
+    """Write the results, the summary and ``index.html`` for the finished ``tasks``."""
+    out = Path(out_dir)
+    finished = [records[t.id] for t in tasks if t.id in records]
+    results = results_table(finished)
+    summary = summarize(results)
+    paths = {"results": out / "results.parquet", "results_csv": out / "results.csv",
+             "summary": out / "summary.parquet", "summary_csv": out / "summary.csv",
+             "html": out / "index.html"}
+    write_atomic(paths["results"], _parquet(results))
+    write_atomic(paths["results_csv"], results.to_csv(index=False))
+    write_atomic(paths["summary"], _parquet(summary))
+    write_atomic(paths["summary_csv"], summary.to_csv(index=False))
+    from tigrid.report.batch import render_batch_page
+
+    commands = {t.id: t.command() for t in tasks}
+    write_atomic(paths["html"], render_batch_page(
+        results, summary, commands, total_tasks=len(tasks), command=command, wall_s=wall_s))
+    return paths
+
+
+def _parquet(table: pd.DataFrame) -> bytes:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pandas(table, preserve_index=False), sink)
+    return sink.getvalue().to_pybytes()
+
+
+# -- progress ----------------------------------------------------------------------------
+
+
+class Progress:
+    """A progress bar: tasks done and failed, rate, ETA; redrawn in place on a terminal,
+    otherwise one line at the end."""
+
+    def __init__(self, total: int, skipped: int, stream: TextIO | None, width: int = 24):
+        self.total, self.skipped, self.stream, self.width = total, skipped, stream, width
+        self.done = self.failed = 0
+        self.started = self.drawn = time.perf_counter()
+        self.live = bool(stream) and getattr(stream, "isatty", lambda: False)()
+
+    def update(self, ok: bool) -> None:
+        self.done += 1
+        self.failed += not ok
+        now = time.perf_counter()
+        if self.live and (now - self.drawn > 0.2 or self.done + self.skipped == self.total):
+            self.drawn = now
+            self.stream.write("\r" + self.line())
+            self.stream.flush()
+
+    def line(self) -> str:
+        finished = self.done + self.skipped
+        filled = int(self.width * finished / max(self.total, 1))
+        elapsed = time.perf_counter() - self.started
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = self.total - finished
+        eta = f"{left / rate:.0f} s" if rate > 0 else "-"
+        resumed = f", {self.skipped} resumed" if self.skipped else ""
+        return (f"[{'#' * filled}{'.' * (self.width - filled)}] {finished}/{self.total} "
+                f"done, {self.failed} failed{resumed}, {rate:.1f} tasks/s, ETA {eta}   ")
+
+    def close(self) -> None:
+        if self.stream:
+            self.stream.write(("\r" if self.live else "") + self.line() + "\n")
+            self.stream.flush()
+
+
+def machine_line() -> str:
+    """Cores and load average, for benchmark output on a shared machine."""
+    from tigrid import runtime
+
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "-"
+    return f"cores available {runtime.available_cores()}, load average (1, 5, 15 min) {load}"
+
