@@ -103,8 +103,6 @@ def _fails_for(failing):
     """A planning function that fails the scenarios named in ``failing`` (name -> fault)."""
 
     def plan(scenario):
-        from tigrid.planning.planner import plan as tigrid_plan
-
         fault = failing.get(scenario.name)
         if fault == "raise":
             raise RuntimeError("injected fault")
@@ -112,7 +110,7 @@ def _fails_for(failing):
             time.sleep(60)
         if fault == "kill":
             os._exit(1)
-        return tigrid_plan(scenario)
+        return batch.plan_scenario(scenario)
 
     return plan
 

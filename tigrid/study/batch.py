@@ -176,7 +176,7 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
     keep_plan : bool
         Put the plan file's text in the record (``plan``).
     plan : callable, optional
-        Scenario -> Plan; tigrid's planner by default.
+        Scenario -> Plan; :func:`plan_scenario` by default.
 
     Returns
     -------
@@ -184,8 +184,7 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
         ``task``, ``ok``, ``reason``, ``rows`` (one per controllable object),
         ``task_s``, ``worker``, ``restart`` and ``plan``.
     """
-    if plan is None:
-        from tigrid.planning.planner import plan
+    plan = plan or plan_scenario
     worker = _worker_address()
     record = {"task": task.id, "ok": False, "reason": None, "rows": [], "task_s": math.nan,
               "worker": worker or f"pid {os.getpid()}", "restart": False, "plan": None}
@@ -209,6 +208,13 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
         record["task_s"] = time.perf_counter() - clock
         record["rows"] = failed_rows(task, record["reason"], record["worker"], record["task_s"])
     return record
+
+
+def plan_scenario(scenario: Scenario) -> Plan:
+    """The plan ``tigrid plan`` writes for ``scenario`` (the planner verifies what it plans)."""
+    from tigrid import pipeline
+
+    return pipeline.run(scenario, verify=False, details=False).plan
 
 
 def _timed(plan: Callable[[Scenario], Plan], scenario: Scenario) -> tuple[Plan, float]:
@@ -440,7 +446,7 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     keep_plans : bool
         Also write ``out_dir/plans/<task>.json``.
     plan : callable, optional
-        Scenario -> Plan run by each task; tigrid's planner by default.
+        Scenario -> Plan run by each task; :func:`plan_scenario` by default.
     progress : text stream, optional
         Where the progress bar goes (a terminal: redrawn in place).
     command : str
