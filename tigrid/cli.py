@@ -12,6 +12,7 @@ import json
 import math
 import os
 import sys
+from pathlib import Path
 
 import pandas as pd
 
@@ -168,8 +169,11 @@ def _add_generate(sub) -> None:
             parser.add_argument(f"--{option.name}", type=option.type, default=option.default,
                                 choices=option.choices, help=option.help)
         parser.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-        parser.add_argument("-o", "--output", required=True, metavar="FILE",
-                            help="scenario TOML file to write")
+        parser.add_argument("--count", type=_positive_int,
+                            help="write this many scenarios, seeds S, S+1, ..., into the "
+                                 "directory -o DIR as NAME.toml")
+        parser.add_argument("-o", "--output", required=True, metavar="FILE|DIR",
+                            help="scenario TOML file to write (with --count: a directory)")
         parser.set_defaults(func=_cmd_generate, options=family.options)
 
 
@@ -179,6 +183,18 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from tigrid.study.families import generate, to_toml
 
     parameters = {option.name: getattr(args, option.name) for option in args.options}
+    if args.count:
+        from tigrid.study.families import write_family
+
+        check_writable(Path(args.output) / "scenario.toml" if os.path.isdir(args.output)
+                       else args.output)
+        try:
+            paths = write_family(args.family, args.seed, args.count, args.output, **parameters)
+        except ValueError as exc:
+            raise ScenarioError(f"command line: {exc}") from None
+        print(f"{args.family}: {len(paths)} scenarios (seeds {args.seed} to "
+              f"{args.seed + args.count - 1}) written to {args.output}/")
+        return 0
     try:
         data = generate(args.family, args.seed, **parameters)
     except ValueError as exc:

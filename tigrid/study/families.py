@@ -19,14 +19,25 @@ fleet
     neighbouring lanes, from 5 before the first of them to 5 past the last, like traffic
     in a yard. The horizon is set to 160 s (twice a robot's nominal travel), so the grid
     of every robot has the same size whatever the fleet.
+crossing
+    One robot on a straight path 200 long (along x from the origin; radius 5, speed 10,
+    v_max 20, v_min 0, a_max 5) and ``obstacles`` uncontrolled ones crossing it, each
+    aimed at a nominal conflict: it crosses the robot's path at x uniform in [60, 140],
+    at an angle uniform in [30, 150] degrees (from either side), with radius uniform in
+    [3, 5] and speed uniform in [6, 14], and reaches the crossing point when the robot
+    nominally does, give or take a time uniform in [-1.5, 1.5] s; it starts at t = 0 and
+    moves on 60 past the crossing point. The small batch studies' family (``tigrid
+    batch --generate crossing``): a plan takes a fraction of a second.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -105,7 +116,51 @@ def fleet(seed: int, robots: int, obstacles: int, density: str = "sparse") -> di
             "object": objects}
 
 
+CROSSING_LENGTH = 200.0
+CROSSING_SPEED = 10.0
+
+
+def crossing(seed: int, obstacles: int = 2) -> dict:
+    """A robot on a line and ``obstacles`` crossing it (see the module docstring).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds each obstacle's crossing point, angle, side, radius, speed and timing.
+    obstacles : int
+        Crossing obstacles, >= 1.
+    """
+    if obstacles < 1:
+        raise ValueError(f"crossing: need obstacles >= 1, got {obstacles}")
+    rng = np.random.default_rng(seed)
+    objects = [{"name": "robot", "controllable": True, "priority": 1, "radius": 5.0,
+                "speed": CROSSING_SPEED, "v_max": 20.0, "v_min": 0.0, "a_max": 5.0,
+                "start": [0.0, 0.0], "path": [{"line": [CROSSING_LENGTH, 0.0]}]}]
+    for j in range(obstacles):
+        x = float(rng.uniform(60.0, 140.0))
+        angle = math.radians(float(rng.uniform(30.0, 150.0)))
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        radius = round(float(rng.uniform(3.0, 5.0)), 3)
+        speed = round(float(rng.uniform(6.0, 14.0)), 3)
+        meet = x / CROSSING_SPEED + float(rng.uniform(-1.5, 1.5))
+        # Unit direction of travel; it crosses y = 0 at (x, 0) after `meet` seconds.
+        dx, dy = math.cos(angle), side * math.sin(angle)
+        before, after = speed * meet, 60.0
+        objects.append({
+            "name": f"obstacle{j + 1}", "radius": radius, "speed": speed,
+            "start": [round(x - dx * before, 3), round(-dy * before, 3)],
+            "path": [{"line": [round(x + dx * after, 3), round(dy * after, 3)]}]})
+    return {"name": f"crossing-{obstacles}-seed{seed}",
+            "description": f"a robot on a line, {obstacles} obstacle(s) crossing it "
+                           f"(tigrid generate crossing, seed {seed})",
+            "object": objects}
+
+
 FAMILIES: dict[str, Family] = {
+    "crossing": Family(
+        "crossing", "a robot on a line, obstacles crossing it near its nominal times",
+        (Option("obstacles", int, 2, "crossing obstacles (default: 2)"),),
+        crossing),
     "fleet": Family(
         "fleet", "robots on parallel lanes, obstacles crossing them",
         (Option("robots", int, 8, "robots, one per lane (default: 8)"),
@@ -121,6 +176,30 @@ def generate(family: str, seed: int, **parameters) -> dict:
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
     return FAMILIES[family].build(seed, **parameters)
+
+
+def write_family(family: str, seed: int, count: int, out_dir: str | os.PathLike,
+                 **parameters) -> list[Path]:
+    """Write ``count`` scenarios of ``family``, seeds ``seed`` .. ``seed + count - 1``, as
+    ``out_dir/<name>.toml`` (created if missing, in an existing parent) and return their
+    paths.
+
+    Each is checked by the loader before anything is written.
+    """
+    from tigrid.files import write_atomic
+    from tigrid.model.scenario import parse_scenario
+
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    out = Path(out_dir)
+    scenarios = [generate(family, seed + i, **parameters) for i in range(count)]
+    paths = [out / f"{data['name']}.toml" for data in scenarios]
+    for data, path in zip(scenarios, paths, strict=True):
+        parse_scenario(data, source=str(path))
+    out.mkdir(exist_ok=True)
+    for data, path in zip(scenarios, paths, strict=True):
+        write_atomic(path, to_toml(data))
+    return paths
 
 
 def to_toml(scenario: dict) -> str:
