@@ -405,6 +405,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
               file=sys.stderr)
     else:
         sys.stdout.write(text)
+    return 0
+
 
 def _cmd_batch(args: argparse.Namespace) -> int:
     from tigrid.model.overrides import Param

@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 from tigrid.errors import ScenarioError
-from tigrid.model.scenario import ObjectSpec, Planning, Scenario, parse_scenario, read_toml
+from tigrid.model.scenario import ObjectSpec, Scenario, parse_scenario, read_toml
+from tigrid.model.settings import Settings
 
-PLANNING_KEYS = tuple(f.name for f in dataclasses.fields(Planning))
+PLANNING_KEYS = Settings.KEYS
 OBJECT_KEYS = tuple(f.name for f in dataclasses.fields(ObjectSpec))
 
 
