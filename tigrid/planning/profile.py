@@ -9,8 +9,8 @@ constant acceleration that would put the object on the reference ``H`` seconds a
 clipped to ``|a| <= a_max`` and to ``v_min <= v <= v_max``. Linearised this is a
 second-order loop with damping ratio 1/sqrt(2), and looking ahead makes it start speed
 changes before the path's corners rather than after, so it cuts them on both sides by
-about the same amount. The planner keeps clearance for that deviation by inflating the
-forbidden regions and re-checking the result against the exact ones.
+about the same amount. The planner leaves room for that deviation (its retries slow the
+front down near the forbidden regions) and checks the result against the exact geometry.
 """
 
 from __future__ import annotations

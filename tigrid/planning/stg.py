@@ -40,7 +40,7 @@ class STG:
     forbidden : ndarray of bool, shape (n_s, n_t)
     owner : ndarray of int16, shape (n_s, n_t)
         -1 for a free cell, else the index into ``obstacle_names`` of the obstacle that
-        forbids it (the one with the smallest clearance).
+        forbids it (the one whose distance is furthest inside its threshold).
     obstacle_names : tuple of str
     """
 
