@@ -154,7 +154,45 @@ def build_parser() -> argparse.ArgumentParser:
     eikonal.add_argument("--arch", help="Taichi backend for the workers (default: cpu)")
     eikonal.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     eikonal.set_defaults(func=_cmd_bench)
+    fleet = stages.add_parser(
+        "plan", help="plan and verify lane-crossing fleets by size (per stage, robot, pair)")
+    fleet.add_argument("--robots", type=_int_list, default="8,16,32,64,128",
+                       help="fleet sizes, comma-separated (default: 8,16,32,64,128); "
+                            "obstacles: twice the robots")
+    fleet.add_argument("--density", choices=["dense", "sparse", "both"], default="sparse",
+                       help="dense: every obstacle crosses every lane; sparse (default): "
+                            "one or two lanes each; both")
+    fleet.add_argument("--repeats", type=_positive_int, default=1,
+                       help="timed runs per size; the median is shown (default: 1)")
+    fleet.add_argument("--seed", type=int, default=1, help="fleet seed (default: 1)")
+    _add_runtime_options(fleet)
+    fleet.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
+    fleet.set_defaults(func=_cmd_bench_plan)
     return parser
+
+
+def _cmd_bench_plan(args: argparse.Namespace) -> int:
+    from tigrid.study import bench, bench_plan
+
+    _configure_runtime(args.arch, args.threads)
+    if args.csv:
+        check_writable(args.csv)
+    densities = ("dense", "sparse") if args.density == "both" else (args.density,)
+    print(bench.machine_line())
+    tables = []
+    for density in densities:
+        table = bench_plan.bench_plan(
+            args.robots, density, args.repeats, args.seed,
+            progress=lambda text: print(f"  running {text}", file=sys.stderr))
+        print(bench_plan.format_table(table))
+        print(f"{density}: time grows as robots^{bench_plan.exponent(table):.2f}; median "
+              f"{table['ms_per_pair'].median():.3g} ms per interacting pair")
+        tables.append(table)
+    print(bench.machine_line("end"))
+    if args.csv:
+        write_atomic(args.csv, pd.concat(tables).to_csv(index=False))
+        print(f"csv: {args.csv}")
+    return 0
 
 
 def _add_generate(sub) -> None:

@@ -2,7 +2,7 @@
 
 Two stages, both rigorous lower bounds of the centre distance ``d(t)``:
 
-1. Boxes. A motion never leaves its route's bounding box (:func:`route_box`), so two
+1. Boxes. A motion never leaves its route's bounding box (``Route.box``), so two
    motions are always at least the gap between their boxes apart.
 2. A coarse time grid. ``d`` is Lipschitz with constant ``V_i + V_j`` (the motions' speed
    bounds), so over a grid interval ``[t_k, t_k + h]``
@@ -20,15 +20,16 @@ least :attr:`Window.outside`. Work on a pair with a window is done inside the wi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.model.geometry import Motion, Route
-from tigrid.model.scenario import AfterGoal, Arc
+from tigrid.model.geometry import Motion, NominalMotion
+from tigrid.model.scenario import AfterGoal, Line
 
-# Coarse grid: the pair moves apart by at most (R_i + R_j + margin) between two samples.
-_MAX_COARSE = 100_000
+# Coarse grid: the pairs move apart by at most (R_i + R_j + margin) between two samples.
+_MAX_COARSE = 20_000
 
 
 @dataclass(frozen=True)
@@ -50,22 +51,11 @@ class Window:
         return not self.lo <= self.hi
 
 
-def route_box(route: Route) -> np.ndarray:
-    """``[x_min, y_min, x_max, y_max]`` containing every point of ``route``.
-
-    Lines by their end points, arcs by their whole circle (cheap and conservative).
-    """
-    points = [np.asarray(route.start)]
-    point = route.start
-    for segment in route.segments:
-        end = segment.end_point(point)
-        if isinstance(segment, Arc):
-            r = segment.radius(point)
-            points += [np.asarray(segment.centre) - r, np.asarray(segment.centre) + r]
-        points.append(np.asarray(end))
-        point = end
-    stacked = np.array(points, dtype=float)
-    return np.concatenate([stacked.min(axis=0), stacked.max(axis=0)])
+def box_gaps(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Distances from one box to each row of ``boxes`` (shape (n, 4)); 0 where they meet."""
+    dx = np.maximum(np.maximum(box[0] - boxes[:, 2], boxes[:, 0] - box[2]), 0.0)
+    dy = np.maximum(np.maximum(box[1] - boxes[:, 3], boxes[:, 1] - box[3]), 0.0)
+    return np.hypot(dx, dy)
 
 
 def box_gap(a: np.ndarray, b: np.ndarray) -> float:
@@ -85,36 +75,91 @@ def common_time(a: Motion, b: Motion) -> tuple[float, float]:
     return lo, min(hi, max(a.t_end, b.t_end))
 
 
-def window(a: Motion, b: Motion, margin: float, *, boxes=None) -> Window:
-    """The time window in which ``a`` and ``b`` may come within ``R_a + R_b + margin``.
+def window(a: Motion, b: Motion, margin: float) -> Window:
+    """The time window in which ``a`` and ``b`` may come within ``R_a + R_b + margin``."""
+    return windows(a, [b], np.array([margin]))[0]
 
-    Parameters
-    ----------
-    a, b : Motion
-    margin : float
-        Length units, > 0.
-    boxes : (box_a, box_b), optional
-        Their :func:`route_box`, when the caller already has them.
+
+def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Window]:
+    """:func:`window` of ``a`` with each of ``others`` (margins: one per pair, > 0).
+
+    One coarse grid serves every pair: its step is the smallest
+    ``(R_a + R_j + margin_j) / (V_a + V_j)``, and straight constant-speed motions are
+    sampled all at once.
     """
-    lo, hi = common_time(a, b)
-    if not lo <= hi:
-        return Window(math.inf, -math.inf, math.inf)
-    radius = a.radius + b.radius
-    box_a, box_b = boxes if boxes is not None else (route_box(a.path), route_box(b.path))
-    gap = box_gap(box_a, box_b)
-    if gap >= radius + margin:
-        return Window(math.inf, -math.inf, gap - radius)
-    lipschitz = a.v_bound + b.v_bound
-    n = 2 if lipschitz == 0 else int(min(_MAX_COARSE, math.ceil(
-        (hi - lo) * lipschitz / (radius + margin)) + 1))
-    t = np.linspace(lo, hi, max(n, 2))
-    pa, pb = a.position(t), b.position(t)
-    d = np.hypot(pa[:, 0] - pb[:, 0], pa[:, 1] - pb[:, 1])
-    bound = np.maximum(0.5 * (d[:-1] + d[1:] - lipschitz * np.diff(t)), gap)
-    near = np.flatnonzero(bound < radius + margin)
-    if near.size == 0:
-        return Window(math.inf, -math.inf, float(bound.min()) - radius)
-    first, last = near[0], near[-1]
-    rest = np.concatenate([bound[:first], bound[last + 1:]])
-    outside = float(rest.min()) - radius if rest.size else math.inf
-    return Window(float(t[first]), float(t[last + 1]), outside)
+    n = len(others)
+    out = [Window(math.inf, -math.inf, math.inf)] * n
+    if n == 0:
+        return out
+    radius = a.radius + np.array([b.radius for b in others])
+    reach = radius + np.asarray(margins, dtype=float)
+    lipschitz = a.v_bound + np.array([b.v_bound for b in others])
+    times = _common_times(a, others)
+    gap = box_gaps(a.path.box, np.array([b.path.box for b in others]).reshape(-1, 4))
+    for k in np.flatnonzero((times[:, 0] <= times[:, 1]) & (gap >= reach)):
+        out[k] = Window(math.inf, -math.inf, float(gap[k] - radius[k]))
+    live = np.flatnonzero((times[:, 0] <= times[:, 1]) & (gap < reach))
+    if live.size == 0:
+        return out
+    t0, t1 = times[live, 0].min(), times[live, 1].max()
+    moving = lipschitz[live] > 0
+    h = float((reach[live][moving] / lipschitz[live][moving]).min()) if moving.any() \
+        else t1 - t0
+    count = int(min(_MAX_COARSE, math.ceil((t1 - t0) / h) + 1)) if h > 0 else 2
+    t = np.linspace(t0, t1, max(count, 2))
+    step = t[1] - t[0]
+    p_a = a.position(t)
+    p_b = _positions([others[k] for k in live], t)
+    d = np.hypot(p_b[..., 0] - p_a[:, 0], p_b[..., 1] - p_a[:, 1])
+    bound = np.maximum(0.5 * (d[:, :-1] + d[:, 1:] - lipschitz[live, None] * step),
+                       gap[live, None])
+    lo, hi = times[live, 0], times[live, 1]
+    relevant = (t[None, 1:] >= lo[:, None]) & (t[None, :-1] <= hi[:, None])
+    near = relevant & (bound < reach[live, None])
+    any_near = near.any(axis=1)
+    first = np.argmax(near, axis=1)
+    last = near.shape[1] - 1 - np.argmax(near[:, ::-1], axis=1)
+    j = np.arange(near.shape[1])
+    beside = relevant & ~(any_near[:, None] & (j >= first[:, None]) & (j <= last[:, None]))
+    outside = np.where(beside, bound, np.inf).min(axis=1) - radius[live]
+    for i, k in enumerate(live):
+        if any_near[i]:
+            out[k] = Window(max(float(t[first[i]]), lo[i]), min(float(t[last[i] + 1]), hi[i]),
+                            float(outside[i]))
+        else:
+            out[k] = Window(math.inf, -math.inf, float(outside[i]))
+    return out
+
+
+def _common_times(a: Motion, others: Sequence[Motion]) -> np.ndarray:
+    """:func:`common_time` of ``a`` with each of ``others``, shape (n, 2)."""
+    start = np.array([b.t_start for b in others])
+    end = np.array([b.t_end for b in others])
+    leaves = np.where([b.after_goal is AfterGoal.VANISH for b in others], end, np.inf)
+    a_leaves = a.t_end if a.after_goal is AfterGoal.VANISH else np.inf
+    hi = np.minimum(np.minimum(leaves, a_leaves), np.maximum(end, a.t_end))
+    return np.column_stack([np.maximum(start, a.t_start), hi])
+
+
+def _positions(motions: Sequence[Motion], t: np.ndarray) -> np.ndarray:
+    """Positions of every motion at times ``t``, shape (len(motions), t.size, 2).
+
+    Constant speed along one straight line is evaluated for all such motions at once.
+    """
+    out = np.empty((len(motions), t.size, 2))
+    straight = [k for k, m in enumerate(motions)
+                if isinstance(m, NominalMotion) and len(m.path.segments) == 1
+                and isinstance(m.path.segments[0], Line)]
+    if straight:
+        ms = [motions[k] for k in straight]
+        start = np.array([m.path.start for m in ms])
+        end = np.array([m.path.end for m in ms])
+        length = np.array([m.path.length for m in ms])
+        speed = np.array([m.speed for m in ms])
+        t_start = np.array([m.t_start for m in ms])
+        s = np.clip((t[None, :] - t_start[:, None]) * speed[:, None], 0.0, length[:, None])
+        direction = (end - start) / length[:, None]
+        out[straight] = start[:, None, :] + s[..., None] * direction[:, None, :]
+    for k in sorted(set(range(len(motions))) - set(straight)):
+        out[k] = motions[k].position(t)
+    return out

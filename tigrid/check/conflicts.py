@@ -51,7 +51,6 @@ def nominal_conflicts(scenario: Scenario) -> list[Conflict]:
     after = scenario.planning.after_goal
     ordered = scenario.controllable() + scenario.uncontrolled()
     motions = [nominal_motion(o, after) for o in ordered]
-    boxes = [broad.route_box(m.path) for m in motions]
     found = []
     for i, a in enumerate(ordered):
         for j in range(i + 1, len(ordered)):
@@ -59,7 +58,7 @@ def nominal_conflicts(scenario: Scenario) -> list[Conflict]:
                 continue
             # Broad phase: a pair that never comes within R_i + R_j + margin has none.
             margin = motions[i].radius + motions[j].radius
-            if broad.window(motions[i], motions[j], margin, boxes=(boxes[i], boxes[j])).empty:
+            if broad.window(motions[i], motions[j], margin).empty:
                 continue
             found += pair_conflicts(motions[i], motions[j])
     return sorted(found, key=lambda c: c.t_first)

@@ -96,13 +96,10 @@ def encounter(a: Motion, b: Motion, step: float,
         return Encounter(np.inf, np.nan, True)
     radius = a.radius + b.radius
     lipschitz = a.v_bound + b.v_bound
-    knots = np.concatenate([_knots(a), _knots(b)])
     n = max(2, int(np.ceil((hi - lo) / step)) + 1)
-    t = np.unique(np.concatenate([np.linspace(lo, hi, n), [lo, hi],
-                                  knots[(knots > lo) & (knots < hi)]]))
-    if window is not None:
-        first = max(int(np.searchsorted(t, window[0], side="right")) - 1, 0)
-        t = t[first:int(np.searchsorted(t, window[1], side="left")) + 1]
+    parts = [np.linspace(lo, hi, n), np.array([lo, hi])]
+    parts += [k[(k > lo) & (k < hi)] for k in (_knots(a), _knots(b))]
+    t = _samples_in(parts, window)
     d = _distance(a, b, t)
     if np.isnan(d).any():
         return Encounter(np.nan, float(t[np.argmax(np.isnan(d))]), False)
@@ -127,6 +124,21 @@ def encounter(a: Motion, b: Motion, step: float,
         order = np.argsort(np.concatenate([t, mid]), kind="stable")
         t, d = np.concatenate([t, mid])[order], np.concatenate([d, d_mid])[order]
     return Encounter(clearance, t_best, False)
+
+
+def _samples_in(parts: list[np.ndarray], window: tuple[float, float] | None) -> np.ndarray:
+    """The sorted union of the sorted ``parts``; with a window, only its samples in the
+    window and the two that bracket it (the same values as slicing the whole union)."""
+    if window is None:
+        return np.unique(np.concatenate(parts))
+    lo, hi = window
+    pieces = []
+    for part in parts:
+        first = max(int(np.searchsorted(part, lo, side="right")) - 1, 0)
+        pieces.append(part[first:int(np.searchsorted(part, hi, side="left")) + 1])
+    t = np.unique(np.concatenate(pieces))
+    first = max(int(np.searchsorted(t, lo, side="right")) - 1, 0)
+    return t[first:int(np.searchsorted(t, hi, side="left")) + 1]
 
 
 def _polish(a: Motion, b: Motion, t: np.ndarray, d: np.ndarray,
@@ -273,25 +285,22 @@ def _encounters(motion: Motion, others: list[Motion],
     smallest clearance found are checked over their whole overlap, so the minimum is
     exact as well.
     """
-    box = broad.route_box(motion.path)
-    hits: list[Encounter | None] = []
-    bounds = []  # lower bounds of the clearance of the pairs not yet known exactly
-    for other in others:
-        lipschitz = motion.v_bound + other.v_bound
-        margin = max(motion.radius + other.radius, 4 * lipschitz * step)
-        win = broad.window(motion, other, margin, boxes=(box, broad.route_box(other.path)))
-        hit = None
+    hits: list[Encounter | None] = [None] * len(others)
+    lipschitz = np.array([motion.v_bound + other.v_bound for other in others])
+    radii = np.array([motion.radius + other.radius for other in others])
+    margins = np.maximum(radii, 4 * lipschitz * step)
+    # Lower bounds of the clearance of the pairs not known exactly.
+    bounds = np.full(len(others), np.inf)
+    for k, win in enumerate(broad.windows(motion, others, margins)):
         if win.empty:
-            lower = win.outside
-        else:
-            hit = encounter(motion, other, step, (win.lo, win.hi))
-            if not hit.proven:
-                hit = encounter(motion, other, step)
-            lower = min(hit.clearance, win.outside)
-            if hit.clearance >= win.outside and hit.safe:
-                hit = None
-        hits.append(hit)
-        bounds.append(lower)
+            bounds[k] = win.outside
+            continue
+        hit = encounter(motion, others[k], step, (win.lo, win.hi))
+        if not hit.proven:
+            hit = encounter(motion, others[k], step)
+        bounds[k] = min(hit.clearance, win.outside)
+        if hit.clearance < win.outside or not hit.safe:
+            hits[k] = hit
     clearance = min((hit.clearance for hit in hits if hit is not None), default=np.inf)
     for k in np.argsort(bounds, kind="stable"):
         if bounds[k] >= clearance:

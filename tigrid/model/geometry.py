@@ -43,11 +43,15 @@ class Route:
         self._turn = np.zeros(n)         # arc: +1 CCW, -1 CW; 0 marks a line
         lengths = np.zeros(n)
         point = self.start
+        corners = [self.start]
         for i, seg in enumerate(self.segments):
             self._p0[i] = point
             end = seg.end_point(point)
+            corners.append(end)
             if isinstance(seg, Arc):
                 r = seg.radius(point)
+                corners += [(seg.centre[0] - r, seg.centre[1] - r),
+                            (seg.centre[0] + r, seg.centre[1] + r)]
                 self._centre[i] = seg.centre
                 self._radius[i] = r
                 self._angle0[i] = math.atan2(point[1] - seg.centre[1], point[0] - seg.centre[0])
@@ -58,6 +62,9 @@ class Route:
                 self._dir[i] = (np.asarray(end) - point) / lengths[i]
             point = end
         self.end = point
+        # [x_min, y_min, x_max, y_max] around every point (an arc's whole circle: cheap).
+        corners = np.array(corners, dtype=float)
+        self.box = np.concatenate([corners.min(axis=0), corners.max(axis=0)])
         self._lines_only = not np.any(self._turn)
         self.segment_ends = np.cumsum(lengths)
         self._segment_starts = self.segment_ends - lengths

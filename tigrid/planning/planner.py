@@ -137,11 +137,13 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     timings["warmup_s"] = time.perf_counter() - clock
     planned: dict[str, ObjectPlan] = {}
     legs: dict[str, tuple[Leg, ...]] = {}
+    # Each object's motion is built once: nominal until it is planned, then its plan's.
+    motions = {o.name: _motion_of(scenario, o, None) for o in scenario.uncontrolled()}
     for obj in scenario.controllable():
-        obstacles = [_motion_of(scenario, other, planned.get(other.name))
-                     for other in scenario.avoided_by(obj)]
+        obstacles = [motions[other.name] for other in scenario.avoided_by(obj)]
         planned[obj.name], legs[obj.name] = _ObjectPlanner(scenario, obj, obstacles, settings,
                                                            timings, broad_phase).run()
+        motions[obj.name] = _motion_of(scenario, obj, planned[obj.name])
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,

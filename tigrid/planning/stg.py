@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.check.broad import box_gap, route_box
+from tigrid.check.broad import box_gap
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
@@ -145,7 +145,7 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
         # part of the path forbids nothing, and one forbids nothing while it is that far.
-        if broad_phase and box_gap(route_box(obs.path), box_i) >= threshold:
+        if broad_phase and box_gap(obs.path.box, box_i) >= threshold:
             continue
         present = _present_in_span(obs, t, dt)
         cols = np.flatnonzero(present)

@@ -1,0 +1,114 @@
+"""``tigrid bench plan``: planning and verification time of lane-crossing fleets by size.
+
+For each robot count N the fleet family (:func:`tigrid.study.families.fleet`) gives N
+robots and ``obstacles_per_robot`` x N obstacles of the chosen density from one seed. The
+smallest fleet is planned once first, untimed (Taichi start-up and JIT compilation); then
+every fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`), and
+the medians are reported per planner stage, per robot and per interacting pair. The
+interacting pairs (``pairs``) are every robot with every object it must avoid, as a
+brute-force planner processes them; ``near_pairs`` are those whose nominal motions the
+broad phase keeps (:func:`tigrid.check.broad.window` with margin R_i + R_j), the pairs
+with real work. The exponent is the least-squares slope of log(total) against log(N).
+
+Benchmarks are scripts: nothing here asserts on timing.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from tigrid.check import broad
+from tigrid.check.verify import verify_plan
+from tigrid.model.geometry import nominal_motion
+from tigrid.model.plan import Status
+from tigrid.model.scenario import Scenario, parse_scenario
+from tigrid.planning.planner import STAGES, plan
+from tigrid.study.families import fleet
+
+DEFAULT_ROBOTS = (8, 16, 32, 64, 128)
+OBSTACLES_PER_ROBOT = 2
+SEED = 1
+STAGE_COLUMNS = tuple(s for s in STAGES if s not in ("warmup_s", "total_s"))
+COLUMNS = ("robots", "obstacles", "density", "pairs", "near_pairs", "planned", "unchanged",
+           "infeasible",
+           *STAGE_COLUMNS, "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
+           "ms_per_pair", "spread_s", "repeats")
+
+
+def fleet_scenario(robots: int, density: str, seed: int = SEED,
+                   obstacles_per_robot: int = OBSTACLES_PER_ROBOT) -> Scenario:
+    """The benchmark fleet of ``robots`` robots."""
+    return parse_scenario(fleet(seed, robots=robots, obstacles=obstacles_per_robot * robots,
+                                density=density), source=f"<fleet {density} {robots}>")
+
+
+def near_pairs(scenario: Scenario) -> int:
+    """Robot-object pairs (the object one the robot must avoid) the broad phase keeps."""
+    after = scenario.planning.after_goal
+    motions = {o.name: nominal_motion(o, after) for o in scenario.objects}
+    count = 0
+    for robot in scenario.controllable():
+        a = motions[robot.name]
+        for other in scenario.avoided_by(robot):
+            b = motions[other.name]
+            if not broad.window(a, b, a.radius + b.radius).empty:
+                count += 1
+    return count
+
+
+def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int = SEED,
+               progress: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """One row per fleet size (columns :data:`COLUMNS`); times in seconds, medians."""
+    plan(fleet_scenario(min(robots), density, seed))  # warm-up: JIT, caches
+    rows = []
+    for n in robots:
+        scenario = fleet_scenario(n, density, seed)
+        runs = []
+        for k in range(repeats):
+            if progress:
+                progress(f"{density} fleet, {n} robots, run {k + 1}/{repeats}")
+            clock = time.perf_counter()
+            result = plan(scenario).plan
+            planned_s = time.perf_counter() - clock
+            clock = time.perf_counter()
+            violations = verify_plan(scenario, result)
+            verify_s = time.perf_counter() - clock
+            if violations:
+                raise RuntimeError(f"bench plan: the plan of the {n}-robot fleet fails "
+                                   f"verification: {violations[0]}")
+            runs.append((result, planned_s, verify_s))
+        totals = [p + v for _, p, v in runs]
+        statuses = [o.status for o in runs[0][0].objects]
+        total = statistics.median(totals)
+        pairs = sum(len(scenario.avoided_by(robot)) for robot in scenario.controllable())
+        row = {"robots": n, "obstacles": len(scenario.uncontrolled()), "density": density,
+               "pairs": pairs, "near_pairs": near_pairs(scenario),
+               "planned": statuses.count(Status.PLANNED),
+               "unchanged": statuses.count(Status.UNCHANGED),
+               "infeasible": statuses.count(Status.INFEASIBLE)}
+        for stage in STAGE_COLUMNS:
+            row[stage] = statistics.median(r.timings[stage] for r, _, _ in runs)
+        row |= {"plan_s": statistics.median(p for _, p, _ in runs),
+                "verify_plan_s": statistics.median(v for _, _, v in runs),
+                "total_s": total, "ms_per_robot": 1e3 * total / n,
+                "ms_per_pair": 1e3 * total / pairs if pairs else float("nan"),
+                "spread_s": max(totals) - min(totals), "repeats": repeats}
+        rows.append(row)
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def exponent(table: pd.DataFrame) -> float:
+    """Least-squares slope of log(total_s) against log(robots); nan below two sizes."""
+    if len(table) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(table["robots"]), np.log(table["total_s"]), 1)[0])
+
+
+def format_table(table: pd.DataFrame) -> str:
+    """The table as text, times in seconds and milliseconds."""
+    return table.to_string(index=False, float_format="{:.3g}".format)
