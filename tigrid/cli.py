@@ -172,13 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_bench_plan(args: argparse.Namespace) -> int:
-    from tigrid.study import bench, bench_plan
+    from tigrid.study import bench_plan, harness
 
     _configure_runtime(args.arch, args.threads)
     if args.csv:
         check_writable(args.csv)
     densities = ("dense", "sparse") if args.density == "both" else (args.density,)
-    print(bench.machine_line())
+    print(harness.load_line())
     tables = []
     for density in densities:
         table = bench_plan.bench_plan(
@@ -188,7 +188,7 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
         print(f"{density}: time grows as robots^{bench_plan.exponent(table):.2f}; median "
               f"{table['ms_per_pair'].median():.3g} ms per interacting pair")
         tables.append(table)
-    print(bench.machine_line("end"))
+    print(harness.load_line("end"))
     if args.csv:
         write_atomic(args.csv, pd.concat(tables).to_csv(index=False))
         print(f"csv: {args.csv}")
