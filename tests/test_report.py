@@ -51,7 +51,12 @@ def _stg_images(section):
 
 
 def _number(text: str) -> float:
-    return math.nan if text.strip() in ("-", "") else float(text)
+    text = text.strip().replace("−", "-")  # the page writes a real minus sign
+    return math.nan if text in ("-", "") else float(text)
+
+
+# Table numbers have two decimals: a value is right to half the last digit.
+_SHOWN = 0.005 + 1e-12
 
 
 def test_page_is_self_contained(paper_report):
@@ -162,16 +167,17 @@ def test_summary_table(paper_report):
         obj = plan.object(row["object"])
         assert row["status"] == obj.status
         desired, arrival = _number(row["desired arrival [s]"]), _number(row["arrival [s]"])
-        assert desired == pytest.approx(obj.desired_arrival, rel=1e-3)
-        assert arrival == pytest.approx(obj.arrival, rel=1e-3)
+        assert desired == pytest.approx(obj.desired_arrival, abs=_SHOWN)
+        assert arrival == pytest.approx(obj.arrival, abs=_SHOWN)
         assert _number(row["delay [s]"]) == pytest.approx(obj.arrival - obj.desired_arrival,
-                                                          rel=1e-3, abs=1e-4)
-        assert _number(row["max |a|"]) == pytest.approx(
+                                                          abs=_SHOWN)
+        assert _number(row["max |a| [m/s²]"]) == pytest.approx(
             np.abs(obj.samples.a[:-1]).max() if obj.samples.a.size > 1 else 0.0,
-            rel=1e-3, abs=1e-9)
+            abs=_SHOWN)
         if obj.controllable:
-            assert _number(row["min clearance"]) == pytest.approx(obj.min_clearance, rel=1e-3)
-            assert _number(row["min clearance"]) >= 0
+            assert _number(row["min clearance [m]"]) == pytest.approx(obj.min_clearance,
+                                                                      abs=_SHOWN)
+            assert _number(row["min clearance [m]"]) >= 0
 
 
 def test_timings_and_solver_agreement(paper_report):

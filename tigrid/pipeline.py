@@ -18,18 +18,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tigrid.check.conflicts import Conflict, nominal_conflicts
-from tigrid.check.verify import Violation, object_motion, verify_plan
+from tigrid.check.verify import Violation, encounter, object_motion, verify_plan
 from tigrid.errors import PlanFileError
-from tigrid.model.geometry import path_of
+from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.plan import Plan, Status, load_plan
 from tigrid.model.scenario import ObjectSpec, Scenario
 from tigrid.planning.planner import STAGES, Leg, Planned, plan
 from tigrid.planning.stg import STG, build_stg, object_grid
-from tigrid.tolerances import SAME_PLAN_RTOL
+from tigrid.tolerances import SAME_PLAN_RTOL, SAME_POINT
 
-__all__ = ["STAGE_LABELS", "Agreement", "Closest", "Difference", "Run", "checked_objects",
-           "closest_approaches", "compare_plans", "load_plan_for", "ordered_stages", "run",
-           "solver_agreement", "whole_path_stg"]
+__all__ = ["STAGE_LABELS", "Agreement", "Closest", "Difference", "Run", "SubtaskArrival",
+           "checked_objects", "closest_approaches", "compare_plans", "load_plan_for",
+           "ordered_stages", "run", "solver_agreement", "subtask_arrivals", "whole_path_stg"]
 
 # What each planner stage is called on tables; ``STAGES`` is their order.
 STAGE_LABELS = {"warmup_s": "warm-up (not in total)", "stg_s": "STG", "solve_s": "Eikonal solve",
@@ -80,7 +80,7 @@ class Agreement:
 @dataclass(frozen=True)
 class Closest:
     """A controllable object's closest approach: clearance ``d - (R_i + R_j)`` to ``other``
-    at time ``t``, the object then at ``(x, y)``."""
+    at time ``t``, the object then at ``(x, y)`` and the other at ``(other_x, other_y)``."""
 
     object: str
     other: str
@@ -88,6 +88,21 @@ class Closest:
     t: float
     x: float
     y: float
+    other_x: float
+    other_y: float
+
+
+@dataclass(frozen=True)
+class SubtaskArrival:
+    """Subtask ``index`` of ``count`` of an object: it ends at ``s_end`` (length units),
+    is desired there at ``desired`` and reached at ``actual`` (seconds; NaN: never)."""
+
+    object: str
+    index: int
+    count: int
+    s_end: float
+    desired: float
+    actual: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +126,9 @@ class Run:
         Nominal conflicts (only when ``details``).
     closest : mapping of str to Closest
         Per controllable object, its closest approach in ``plan`` (only when ``details``).
+    subtasks : tuple of SubtaskArrival
+        Per controllable object and subtask, desired and actual arrival (only when
+        ``details``).
     agreement : tuple of Agreement
         Both solvers on each leg of ``legs`` (only when ``details``).
     timings : mapping of str to float
@@ -133,6 +151,7 @@ class Run:
     whole_path: Mapping[str, STG] = field(default_factory=dict)
     conflicts: tuple[Conflict, ...] = ()
     closest: Mapping[str, Closest] = field(default_factory=dict)
+    subtasks: tuple[SubtaskArrival, ...] = ()
     agreement: tuple[Agreement, ...] = ()
     plan_file: str | None = None
     reference: Plan | None = None
@@ -205,12 +224,13 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
                   for spec in scenario.controllable() if not legs.get(spec.name)}
     conflicts = tuple(nominal_conflicts(scenario))
     closest = closest_approaches(scenario, shown)
+    subtasks = subtask_arrivals(scenario, shown)
     timings["details_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
     agreement = solver_agreement(legs)
     timings["agreement_s"] = time.perf_counter() - clock
     return Run(scenario, shown, legs, violations, timings, whole_path, conflicts, closest,
-               agreement, plan_file, reference, differences)
+               subtasks, agreement, plan_file, reference, differences)
 
 
 def ordered_stages(timings: Mapping[str, float]) -> dict[str, float]:
@@ -287,34 +307,56 @@ def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan) -> STG:
                      regions=settings.regions)
 
 
-def closest_approaches(scenario: Scenario, shown: Plan, n: int = 4000) -> dict[str, Closest]:
+def closest_approaches(scenario: Scenario, shown: Plan) -> dict[str, Closest]:
     """Per controllable object, where in ``shown`` it comes closest to what it avoids.
 
-    Sampled on ``n`` times over the object's motion, for the report's annotation; the
-    rigorous minimum is the plan's ``min_clearance``.
+    The verifier's encounter (:func:`tigrid.check.verify.encounter`): the clearance is the
+    smallest sampled one, sharpened around its minimum.
     """
-    after_goal = scenario.planning.after_goal
-    motions = {spec.name: object_motion(spec, shown.object(spec.name).samples, after_goal)
+    step = scenario.planning.sample_dt
+    motions = {spec.name: object_motion(spec, shown.object(spec.name).samples,
+                                        scenario.planning.after_goal)
                for spec in scenario.objects}
     out = {}
     for spec in scenario.controllable():
         me = motions[spec.name]
-        t = np.linspace(me.t_start, me.t_end, n)
-        best = None
-        for other in scenario.avoided_by(spec):
-            m = motions[other.name]
-            both = me.present(t) & m.present(t)
-            if not both.any():
-                continue
-            d = np.hypot(*(me.position(t) - m.position(t)).T) - (spec.radius + other.radius)
-            d = np.where(both, d, np.inf)
-            k = int(np.argmin(d))
-            if best is None or d[k] < best[0]:
-                best = (float(d[k]), other.name, float(t[k]))
-        if best is not None:
-            x, y = me.position(np.array(best[2]))
-            out[spec.name] = Closest(spec.name, best[1], best[0], best[2], float(x), float(y))
+        hits = [(encounter(me, motions[other.name], step), other.name)
+                for other in scenario.avoided_by(spec)]
+        hits = [(hit, name) for hit, name in hits if np.isfinite(hit.clearance)]
+        if not hits:
+            continue
+        hit, other = min(hits, key=lambda pair: pair[0].clearance)
+        (x, y), (ox, oy) = (motion.position(np.array(hit.t))
+                            for motion in (me, motions[other]))
+        out[spec.name] = Closest(spec.name, other, float(hit.clearance), float(hit.t),
+                                 float(x), float(y), float(ox), float(oy))
     return out
+
+
+def subtask_arrivals(scenario: Scenario, shown: Plan) -> tuple[SubtaskArrival, ...]:
+    """Per controllable object, each subtask's desired arrival and when ``shown`` gets
+    there (the first time s reaches the subtask's end, between samples linearly)."""
+    rows = []
+    for spec in scenario.controllable():
+        path = path_of(spec)
+        ends = [(s_end, arrive) for s_end, arrive in path.subtasks
+                if s_end < path.length - SAME_POINT]
+        ends.append((path.length, desired_arrival(spec)))
+        samples = shown.object(spec.name).samples
+        for n, (s_end, desired) in enumerate(ends):
+            k = int(np.searchsorted(samples.s, s_end - SAME_POINT))
+            if k >= len(samples):
+                actual = math.nan
+            elif k == 0:
+                actual = float(samples.t[0])
+            else:
+                s0, s1 = samples.s[k - 1], samples.s[k]
+                w = (s_end - s0) / (s1 - s0) if s1 > s0 else 1.0
+                actual = float(samples.t[k - 1] + min(max(w, 0.0), 1.0)
+                               * (samples.t[k] - samples.t[k - 1]))
+            rows.append(SubtaskArrival(spec.name, n + 1, len(ends), float(s_end),
+                                       float(desired), actual))
+    return tuple(rows)
 
 
 def solver_agreement(legs: Mapping[str, tuple[Leg, ...]]) -> tuple[Agreement, ...]:

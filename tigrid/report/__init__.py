@@ -35,9 +35,16 @@ from tigrid.files import write_atomic
 from tigrid.model.geometry import path_of
 from tigrid.model.plan import Plan, Status
 from tigrid.model.scenario import Scenario
-from tigrid.pipeline import Difference, Run
+from tigrid.pipeline import STAGE_LABELS, Difference, Run, ordered_stages
 from tigrid.report import figures
-from tigrid.report.timeline import Actor, ConflictMark, frame_times, timeline_data, workspace_svg
+from tigrid.report.timeline import (
+    Actor,
+    ClosestMark,
+    ConflictMark,
+    frame_times,
+    timeline_data,
+    workspace_svg,
+)
 
 __all__ = ["build_report", "collect", "environment", "render"]
 
@@ -66,14 +73,15 @@ class _Section:
     stgs: list[dict] = field(default_factory=list)
     motion_uri: str = ""
     clearance_uri: str = ""
-    changed: dict | None = None
+    changed: Difference | None = None
+    collision: str | None = None
 
 
 def collect(result: Run) -> dict[str, Any]:
     """Everything the template shows, as one dict (figures already rendered)."""
     started = time.perf_counter()
     scenario, plan, reference = result.scenario, result.plan, result.reference
-    from_file = result.from_file
+    units = scenario.units
     changes = result.differences
     violations = list(result.violations or ())
 
@@ -87,12 +95,15 @@ def collect(result: Run) -> dict[str, Any]:
                     _path_points(spec), motions[spec.name]) for spec in scenario.objects]
     frames = frame_times(actors)
     conflicts = _conflict_marks(result.conflicts)
+    closest = [ClosestMark(c.object, c.other, c.clearance, c.t, c.x, c.y, c.other_x, c.other_y)
+               for c in result.closest.values()]
+    collisions = _collisions(result)
 
     sections, markers = [], []
     for spec in scenario.controllable():
         shown = plan.object(spec.name)
         section = _Section(spec.name, _anchor(spec.name), shown.status, shown.reason,
-                           changed=changes.get(spec.name))
+                           changed=changes.get(spec.name), collision=collisions.get(spec.name))
         ref_obj = reference.object(spec.name) if reference is not None else None
         for leg_index, view in enumerate(_stg_views(result, spec, shown, ref_obj,
                                                     colours[spec.name])):
@@ -103,23 +114,33 @@ def collect(result: Run) -> dict[str, Any]:
             markers.append({"id": marker_id, "object": names.index(spec.name),
                             "map": amap.to_dict()})
         changed = section.changed is not None and section.changed.changed
+        ends = tuple(r.actual for r in result.subtasks
+                     if r.object == spec.name and math.isfinite(r.actual))
         section.motion_uri = figures.motion_figure(
             shown.samples, spec.speed, spec.v_min, spec.v_max, spec.a_max,
-            reference=ref_obj.samples if (ref_obj is not None and changed) else None)
+            reference=ref_obj.samples if (ref_obj is not None and changed) else None,
+            colour=colours[spec.name], units=units, subtask_ends=ends)
+        near = result.closest.get(spec.name)
         section.clearance_uri = figures.clearance_figure(
-            _clearance_curves(scenario, spec, motions, colours))
+            _clearance_curves(scenario, spec, motions, colours), units=units,
+            closest=None if near is None else figures.Closest(near.other, near.clearance,
+                                                              near.t, near.x, near.y))
         sections.append(section)
 
+    checked = [obj for obj in plan.objects if obj.status in (Status.PLANNED, Status.UNCHANGED)]
     context = {
         "title": f"tigrid report: {scenario.name}",
         "scenario": scenario,
+        "units": units,
         "plan": plan,
         "plan_file": result.plan_file,
-        "from_file": from_file,
+        "from_file": result.from_file,
         "settings": plan.settings_dict(),
+        "grids": Markup(_html_table(grids_table(plan, units), {"dt [s]": 4}))
+        if any(obj.grid is not None for obj in plan.objects) else None,
         "generated": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "tigrid_version": __version__,
-        "workspace": Markup(workspace_svg(actors, conflicts)),
+        "workspace": Markup(workspace_svg(actors, conflicts, closest, units)),
         "conflicts": conflicts,
         "legend": [{"name": a.name, "colour": a.colour, "controllable": a.controllable,
                     "radius": a.radius} for a in actors],
@@ -127,13 +148,17 @@ def collect(result: Run) -> dict[str, Any]:
         "timeline": _json_for_script(timeline_data(actors, frames, markers)),
         "n_frames": len(frames),
         "summary": Markup(_html_table(summary_table(scenario, plan, changes))),
+        "subtasks": Markup(_html_table(subtask_table(result)))
+        if result.subtasks else None,
         "changes": [c for c in changes.values() if c.changed],
         "compared": reference is not None,
         "violations": violations,
+        "collisions": collisions,
+        "n_checked": len(checked),
         "verified": result.violations is not None,
         "verify_s": result.timings.get("verify_s", math.nan),
-        "timings": Markup(_html_table(timings_table(result))),
-        "agreement": (Markup(_html_table(agreement_table(result.agreement)))
+        "timings": Markup(_html_table(timings_table(result), {"time [ms]": 1})),
+        "agreement": (Markup(_html_table(agreement_table(result.agreement), _AGREEMENT))
                       if result.agreement else None),
         "agreement_max": _max_diff(result.agreement),
     }
@@ -171,17 +196,34 @@ def _path_points(spec) -> np.ndarray:
     return path.position(np.linspace(0.0, path.length, n))
 
 
+def _collisions(result: Run) -> dict[str, str]:
+    """Infeasible objects whose kept nominal motion collides: what with, where and when."""
+    out = {}
+    for obj in result.plan.infeasible:
+        near = result.closest.get(obj.name)
+        if near is not None and near.clearance < 0:
+            out[obj.name] = (f"kept nominal motion collides with {near.other}: "
+                             f"{-near.clearance:.2f} {result.scenario.units.length} inside the "
+                             f"safety distance at t = {near.t:.2f} s, "
+                             f"({near.x:.1f}, {near.y:.1f})")
+        elif obj.min_clearance < 0:
+            out[obj.name] = (f"kept nominal motion collides ({-obj.min_clearance:.2f} "
+                             f"{result.scenario.units.length} inside the safety distance)")
+    return out
+
+
 def _stg_views(result: Run, spec, shown, ref_obj, colour: str) -> list[figures.StgView]:
     """One view per leg; an object without legs gets its whole-path STG."""
     planned = (shown.samples.t, shown.samples.s)
     reference = None
     if ref_obj is not None:
         reference = (ref_obj.samples.t, ref_obj.samples.s)
-    path = path_of(spec)
-    subtasks = dict(path.subtasks)
+    ends = [(r.desired, r.s_end) for r in result.subtasks if r.object == spec.name]
     label = "speed path from the plan file" if ref_obj is not None else "planned speed path"
-    if shown.status is Status.INFEASIBLE:
-        label = "nominal motion, kept (infeasible)"
+    infeasible = shown.status is Status.INFEASIBLE
+    if infeasible:
+        label = "nominal motion, kept (infeasible" + (
+            "; collides)" if spec.name in _collisions(result) else ")")
     entries = [(leg.stg, leg.T, leg.speed_path, leg.solver)
                for leg in result.legs.get(spec.name, ())]
     if not entries:
@@ -189,12 +231,11 @@ def _stg_views(result: Run, spec, shown, ref_obj, colour: str) -> list[figures.S
         entries = [(result.whole_path[spec.name], None, None, None)]
     views = []
     for n, (stg, T, traced, solver) in enumerate(entries):
-        s_end = float(stg.s[-1])
-        arrive = next((a for s, a in subtasks.items() if abs(s - s_end) <= stg.ds), None)
-        if arrive is None:
-            arrive = shown.desired_arrival if n == len(entries) - 1 else float(stg.t[0])
+        s_lo, s_hi = float(stg.s[0]), float(stg.s[-1])
+        inside = [(t, s) for t, s in ends if s_lo < s <= s_hi + stg.ds / 2]
+        goal = inside[-1] if inside else (shown.desired_arrival, s_hi)
         last = n == len(entries) - 1
-        reason = shown.reason if (shown.status is Status.INFEASIBLE and last) else None
+        reason = shown.reason if (infeasible and last) else None
         title = f"{spec.name}: STG" + (f", leg {n + 1} of {len(entries)}" if len(entries) > 1
                                        else "")
         if solver:
@@ -203,11 +244,12 @@ def _stg_views(result: Run, spec, shown, ref_obj, colour: str) -> list[figures.S
             title += " (nominal speed is safe: kept, no front solved)"
         views.append(figures.StgView(
             title=title, stg=stg, T=T, traced=traced, planned=planned,
-            start=(float(stg.t[0]), float(stg.s[0])), goal=(float(arrive), s_end),
-            v0=spec.speed, v_min=spec.v_min or 0.0, v_max=spec.v_max, colour=colour,
+            start=(float(stg.t[0]), s_lo), goal=(float(goal[0]), float(goal[1])),
+            v0=spec.speed, v_min=spec.v_min or 0.0, v_max=spec.v_max,
+            units=result.scenario.units, subtask_ends=tuple(inside[:-1]), colour=colour,
             reason=reason, blocking=_named_in(reason, stg.obstacle_names),
             reference=reference if (ref_obj is not None) else None,
-            planned_label=label))
+            planned_label=label, planned_is_nominal=infeasible))
     return views
 
 
@@ -234,19 +276,21 @@ def _clearance_curves(scenario: Scenario, spec, motions, colours) -> list:
 def summary_table(scenario: Scenario, plan: Plan, changes: Mapping[str, Difference]
                   ) -> pd.DataFrame:
     """One row per object: status, desired and actual arrival, delay, max |a|, clearance."""
+    units = scenario.units
     rows = []
     for spec in scenario.objects:
         obj = plan.object(spec.name)
-        a = np.asarray(obj.samples.a, float)
         row = {
             "object": spec.name,
             "priority": spec.priority if spec.controllable else "-",
             "status": obj.status.value,
             "desired arrival [s]": obj.desired_arrival,
             "arrival [s]": obj.arrival,
-            "delay [s]": obj.arrival - obj.desired_arrival,
-            "max |a|": float(np.max(np.abs(a[:-1]))) if a.size > 1 else 0.0,
-            "min clearance": obj.min_clearance if spec.controllable else math.nan,
+            "delay [s]": obj.delay,
+            f"max |a| [{units.acceleration}]": obj.max_abs_a,
+            f"speed deviation [{units.length}]": obj.speed_deviation,
+            f"min clearance [{units.length}]": obj.min_clearance if spec.controllable
+            else math.nan,
         }
         if changes:
             row["changed vs fresh plan"] = changes[spec.name].what or "no"
@@ -255,43 +299,71 @@ def summary_table(scenario: Scenario, plan: Plan, changes: Mapping[str, Differen
     return pd.DataFrame(rows)
 
 
-_TIMING_LABELS = (("stg_s", "STG"), ("solve_s", "Eikonal solve"), ("trace_s", "trace"),
-                  ("profile_s", "profile"), ("verify_s", "verify"), ("total_s", "total"))
+def subtask_table(result: Run) -> pd.DataFrame:
+    """One row per subtask of each controllable object: where it ends, desired and
+    actual arrival."""
+    length = result.scenario.units.length
+    return pd.DataFrame([{
+        "object": r.object, "subtask": f"{r.index} of {r.count}",
+        f"ends at s [{length}]": r.s_end, "desired arrival [s]": r.desired,
+        "actual arrival [s]": r.actual, "difference [s]": r.actual - r.desired}
+        for r in result.subtasks])
+
+
+def grids_table(plan: Plan, units) -> pd.DataFrame:
+    """The resolution each object and leg was planned at, as the plan records it."""
+    length = units.length
+    rows = []
+    for obj in plan.objects:
+        if obj.grid is None:
+            continue
+        legs = obj.leg_grids or ()
+        if not legs:
+            rows.append({"object": obj.name, "leg": "whole path (no front solved)",
+                         f"s range [{length}]": "-", f"ds [{length}]": obj.grid.ds,
+                         "dt [s]": math.nan, "horizon [s]": obj.grid.horizon,
+                         "grid (s × t)": "-", "solver": "-"})
+        for n, leg in enumerate(legs):
+            rows.append({"object": obj.name, "leg": f"{n + 1} of {len(legs)}",
+                         f"s range [{length}]": f"{leg.s0:.2f} to {leg.s1:.2f}",
+                         f"ds [{length}]": leg.ds, "dt [s]": leg.dt,
+                         "horizon [s]": leg.horizon, "grid (s × t)": f"{leg.n_s} × {leg.n_t}",
+                         "solver": leg.solver.value})
+    return pd.DataFrame(rows)
 
 
 def timings_table(result: Run) -> pd.DataFrame:
-    """The planner's stage timings, then the orchestration's, in pipeline order."""
+    """The planner's stage timings in pipeline order, then what the report measured."""
     planned = result.background
     solver = planned.settings.solver.value if planned.settings else ""
     where = "fresh plan (background)" if result.from_file else "planning"
     rows = []
-    known = dict(_TIMING_LABELS)
-    order = [key for key, _ in _TIMING_LABELS if key in planned.timings]
-    for key in order + [key for key in planned.timings if key not in known]:
-        label = known.get(key, key.removesuffix("_s"))
+    for key, value in ordered_stages(planned.timings).items():
+        label = STAGE_LABELS.get(key, key.removesuffix("_s"))
         if key == "solve_s" and solver:
             label += f" ({solver})"
-        rows.append({"stage": label, "seconds": planned.timings[key], "where": where})
+        rows.append({"stage": label, "time [ms]": 1e3 * value, "where": where})
+    if "verify_s" in result.timings:
+        rows.append({"stage": "verify (whole plan)", "time [ms]": 1e3 * result.timings["verify_s"],
+                     "where": "this report"})
     if result.agreement:
         for name in ("relax", "fmm"):
             rows.append({"stage": f"Eikonal solve: {name}",
-                         "seconds": sum(getattr(r, f"{name}_s") for r in result.agreement),
+                         "time [ms]": 1e3 * sum(getattr(r, f"{name}_s") for r in result.agreement),
                          "where": "re-solved for this report: every leg, warm (second call)"})
-    if "verify_s" in result.timings:
-        rows.append({"stage": "verify", "seconds": result.timings["verify_s"],
-                     "where": "this report"})
     return pd.DataFrame(rows)
 
 
 def agreement_table(agreement) -> pd.DataFrame:
     """One row per leg: grid, both solvers' times and iterations, their largest difference."""
     return pd.DataFrame([{
-        "object": r.object, "leg": r.leg, "grid (s x t)": f"{r.shape[0]} x {r.shape[1]}",
-        "relax [s]": r.relax_s, "relax first call [s]": r.relax_first_s,
+        "object": r.object, "leg": r.leg, "grid (s × t)": f"{r.shape[0]} × {r.shape[1]}",
+        "relax [ms]": 1e3 * r.relax_s, "relax first call [ms]": 1e3 * r.relax_first_s,
         "relax sweeps": r.relax_sweeps,
-        "fmm [s]": r.fmm_s, "fmm first call [s]": r.fmm_first_s, "fmm pops": r.fmm_pops,
+        "fmm [ms]": 1e3 * r.fmm_s, "fmm first call [ms]": 1e3 * r.fmm_first_s,
+        "fmm pops": r.fmm_pops,
         "finite cells": r.finite_cells, "same finite cells": r.same_finite_cells,
-        "max |T_relax - T_fmm|": r.max_diff} for r in agreement])
+        "max |T_relax − T_fmm|": r.max_diff} for r in agreement])
 
 
 def _max_diff(agreement) -> float:
@@ -299,25 +371,46 @@ def _max_diff(agreement) -> float:
     return max(diffs) if diffs else math.nan
 
 
+# Decimals per table column (default 2); "e": scientific with 2 decimals.
+_AGREEMENT: dict[str, int | str] = {"max |T_relax − T_fmm|": "e"}
+
+
 # -- rendering helpers -------------------------------------------------------------------
 
 
-def _html_table(df: pd.DataFrame) -> str:
-    return df.to_html(index=False, border=0, classes="table", na_rep="-",
-                      float_format=lambda v: _num(v), escape=True)
+def _html_table(df: pd.DataFrame, decimals: Mapping[str, int | str] | None = None) -> str:
+    """``df`` as an HTML table; every float column with one precision (``decimals`` per
+    column, else 2), no negative zero."""
+    shown = df.copy()
+    for column in shown.columns:
+        if shown[column].dtype.kind == "f":
+            digits = (decimals or {}).get(column, 2)
+            shown[column] = [_fixed(v, digits) for v in shown[column]]
+    return shown.to_html(index=False, border=0, classes="table", na_rep="-", escape=True)
+
+
+def _fixed(value: float, digits: int | str) -> str:
+    if not math.isfinite(value):
+        return "-" if math.isnan(value) else ("inf" if value > 0 else "−inf")
+    text = f"{value:.2e}" if digits == "e" else f"{value:.{digits}f}"
+    if float(text) == 0:
+        text = text.lstrip("-")  # "-0.00" is zero
+    return text.replace("-", "−") if text.startswith("-") else text
 
 
 def _num(value: Any, digits: int = 4) -> str:
     if isinstance(value, (float, np.floating)):
         if not math.isfinite(value):
             return "-" if math.isnan(value) else ("inf" if value > 0 else "-inf")
-        return f"{value:.{digits}g}"
+        text = f"{value:.{digits}g}"
+        return text.lstrip("-") if float(text) == 0 else text
     return str(value)
 
 
 def _json_for_script(data: Any) -> Markup:
-    # "</" must not appear inside <script>; JSON allows "<\/".
-    return Markup(json.dumps(data, separators=(",", ":")).replace("</", "<\\/"))
+    # Neither "</script>" nor "<!--" may appear inside <script>: every "<" (only ever
+    # inside a JSON string) is written as the JSON escape \u003c.
+    return Markup(json.dumps(data, separators=(",", ":")).replace("<", "\\u003c"))
 
 
 def _anchor(name: str) -> str:

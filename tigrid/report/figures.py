@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 import textwrap
 from dataclasses import dataclass
 
@@ -20,13 +21,16 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from tigrid.model.plan import Samples
 from tigrid.planning.stg import STG
+from tigrid.units import Units
 
 # A fixed salt and no date make the SVG text depend on the data alone.
 _RC = {"svg.hashsalt": "tigrid", "svg.fonttype": "path", "font.size": 9}
 _DPI = 72  # the SVG backend writes points; at 72 dpi display pixels are SVG user units
+_WIDTH = 14.0  # inches: the page's 1008 px text width at 72 dpi, so text is never scaled down
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
            "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
@@ -86,17 +90,59 @@ def _axes_map(fig: Figure, ax) -> AxesMap:
                    s_range=(min(ylim), max(ylim)))
 
 
+# The velocity limits keep one style on every figure: v_max dashed green, v_min dash-dotted
+# purple, so the two cone edges never read as one.
+_V_MAX_STYLE = {"color": "tab:green", "ls": "--", "lw": 1.0}
+_V_MIN_STYLE = {"color": "tab:purple", "ls": "-.", "lw": 1.2}
+_SUBTASK_STYLE = {"color": "0.45", "ls": (0, (1, 2)), "lw": 0.9}
+
+
+class _Ticks(ScalarFormatter):
+    """Matplotlib's tick labels, without a negative zero ("−0" from a tick a rounding
+    error below 0)."""
+
+    def __call__(self, x, pos=None):
+        label = super().__call__(x, pos)
+        bare = label.lstrip("−-")
+        try:
+            zero = float(bare.replace("−", "-")) == 0
+        except ValueError:
+            zero = False
+        return bare if zero else label
+
+
+def _signed(value: float) -> str:
+    """Two decimals with a real minus sign."""
+    return f"{value:.2f}".replace("-", "−")
+
+
+def _tidy(ax) -> None:
+    """Tick labels without a negative zero on both axes."""
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(_Ticks())
+
+
+def _legend(ax, handles=(), **kwargs) -> None:
+    """A legend of what the axes draw: labelled artists with data, then ``handles``."""
+    drawn, labels = ax.get_legend_handles_labels()
+    kept = [h for h, label in zip(drawn, labels, strict=True) if not label.startswith("_")]
+    if kept or handles:
+        ax.legend(handles=kept + list(handles), **kwargs)
+
+
 @dataclass
 class StgView:
     """Everything drawn on one STG panel (real units: s in length units, t in seconds).
 
-    ``stg``: a tigrid STG; ``T``: arrival-time field (same shape) or None; ``traced``:
-    the gradient-traced speed path, (n, 2) columns (s, t), or None; ``planned``: the
-    planned (t, s) samples; ``start``: (t, s) where the leg starts; ``goal``: (t, s) of
-    the desired arrival; ``v0, v_min, v_max``: nominal speed and limits; ``reason``: text
-    to draw for an infeasible object; ``blocking``: obstacle names the reason names;
-    ``reference``: another (t, s) path to compare with (the fresh plan in --plan mode);
-    ``colour``: the dominant object's colour, for its planned path.
+    ``stg``: a tigrid STG; ``T``: arrival-time field (same shape, normalised units) or
+    None; ``traced``: the gradient-traced speed path, (n, 2) columns (s, t), or None;
+    ``planned``: the planned (t, s) samples; ``start``: (t, s) where the leg starts;
+    ``goal``: (t, s) of the desired arrival at the leg's end; ``subtask_ends``: (t, s) of
+    the desired arrival at every subtask end inside the panel below its top; ``v0, v_min,
+    v_max``: nominal speed and limits; ``reason``: text to draw for an infeasible object;
+    ``blocking``: obstacle names the reason names; ``reference``: another (t, s) path to
+    compare with (the fresh plan in --plan mode); ``colour``: the object's colour, for its
+    planned path; ``planned_is_nominal``: the planned path is the nominal line (kept).
     """
 
     title: str
@@ -109,22 +155,26 @@ class StgView:
     v0: float
     v_min: float
     v_max: float
+    units: Units = Units()
+    subtask_ends: tuple[tuple[float, float], ...] = ()
     reason: str | None = None
     blocking: tuple[str, ...] = ()
     reference: tuple[np.ndarray, np.ndarray] | None = None
     reference_label: str = "fresh plan"
     colour: str = "tab:blue"
     planned_label: str = "planned speed path"
+    planned_is_nominal: bool = False
 
 
 def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, AxesMap]:
     """Draw an STG panel: forbidden regions by owner, T contours, nominal line, velocity
-    cone, the traced and planned speed paths, and for an infeasible leg its reason.
+    cone, subtask ends, the traced and planned speed paths, and for an infeasible leg its
+    reason.
 
     Returns the figure's data URI and the map from (t, s) to its SVG coordinates.
     """
-    stg = view.stg
-    fig = new_figure(7.0, 4.6)
+    stg, length = view.stg, view.units.length
+    fig = new_figure(_WIDTH, 5.6)
     ax = fig.add_subplot(1, 1, 1)
     s, t = np.asarray(stg.s, float), np.asarray(stg.t, float)
     ds, dt = float(stg.ds), float(stg.dt)
@@ -150,36 +200,51 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
               interpolation="nearest").set_gid("stg-forbidden")
 
     if view.T is not None:
-        T = np.where(np.isfinite(view.T), view.T, np.nan)
+        # T is a distance in normalised units (one time step = ds / v0): seconds are T / v0.
+        T = np.where(np.isfinite(view.T), view.T, np.nan) / view.v0
         if np.isfinite(T).sum() > 4 and np.nanmax(T) > np.nanmin(T):
-            cs = ax.contour(t, s, T, levels=12, colors="0.35", linewidths=0.5)
+            cs = ax.contour(t, s, T, levels=MaxNLocator(10).tick_values(np.nanmin(T),
+                                                                        np.nanmax(T)),
+                            colors="0.35", linewidths=0.5)
             cs.set_gid("stg-T-contours")
-            ax.clabel(cs, inline=True, fontsize=6, fmt="%.0f")
+            ax.clabel(cs, inline=True, fontsize=6.5, fmt=lambda v: f"{v:g} s")
             handles.append(Line2D([], [], color="0.35", lw=0.5,
-                                  label="arrival time T (contours)"))
+                                  label="arrival time T to the goal [s] (contours)"))
 
     t0, s0 = view.start
     tg, sg = view.goal
     t_end = extent[1]
-    # Nominal line: constant nominal speed from the leg's start.
-    ax.plot([t0, t_end], [s0, s0 + view.v0 * (t_end - t0)], color="k", ls=":", lw=1.2,
-            label="nominal line", gid="stg-nominal")
+    if not view.planned_is_nominal:
+        # Nominal line: constant nominal speed from the leg's start.
+        ax.plot([t0, t_end], [s0, s0 + view.v0 * (t_end - t0)], color="k", ls=":", lw=1.2,
+                label=f"nominal speed {view.v0:g} {view.units.speed}", gid="stg-nominal")
+    else:
+        ax.plot([t0, t_end], [s0, s0 + view.v0 * (t_end - t0)], color="k", ls=":", lw=1.2,
+                gid="stg-nominal")
     # Velocity cone: every speed path from the start stays between these two lines.
     tt = np.array([t0, t_end])
     hi = s0 + view.v_max * (tt - t0)
     lo = s0 + view.v_min * (tt - t0)
     ax.fill_between(tt, lo, hi, color="tab:green", alpha=0.05, lw=0, gid="stg-cone")
-    ax.plot(tt, hi, color="tab:green", lw=0.8, ls="--", label="velocity cone (v_min, v_max)",
-            gid="stg-cone-v_max")
-    ax.plot(tt, lo, color="tab:green", lw=0.8, ls="--", gid="stg-cone-v_min")
-    ax.plot([tg], [sg], marker="*", ms=11, color="gold", mec="k", ls="none",
-            label="desired arrival", gid="stg-goal")
-    ax.plot([t0], [s0], marker="o", ms=6, color="k", ls="none", label="start")
+    ax.plot(tt, hi, **_V_MAX_STYLE, label=f"cone edge v_max = {view.v_max:g} "
+            f"{view.units.speed}", gid="stg-cone-v_max", zorder=3)
+    ax.plot(tt, lo, **_V_MIN_STYLE, label=f"cone edge v_min = {view.v_min:g} "
+            f"{view.units.speed}", gid="stg-cone-v_min", zorder=3, clip_on=False)
+    for n, (ts, ss) in enumerate(view.subtask_ends):
+        ax.axhline(ss, **_SUBTASK_STYLE, gid=f"stg-subtask-end-{n}",
+                   label="subtask end" if n == 0 else "_")
+        ax.plot([ts], [ss], marker="*", ms=9, color="gold", mec="k", ls="none",
+                clip_on=False, zorder=5)
+    ax.plot([tg], [sg], marker="*", ms=12, color="gold", mec="k", ls="none",
+            label=f"desired arrival {tg:.2f} s at s = {sg:.2f} {length}", gid="stg-goal",
+            clip_on=False, zorder=6)
+    ax.plot([t0], [s0], marker="o", ms=6, color="k", ls="none", label="start",
+            clip_on=False, zorder=6)
 
     if view.traced is not None and len(view.traced):
         tr = np.asarray(view.traced, float)
         ax.plot(tr[:, 1], tr[:, 0], color="0.25", lw=1.0, ls="--",
-                label="traced path (-grad T)", gid="stg-traced")
+                label="traced path (−grad T)", gid="stg-traced")
     if view.reference is not None:
         ax.plot(view.reference[0], view.reference[1], color="k", lw=1.4, ls="-.",
                 label=view.reference_label, gid="stg-reference")
@@ -188,75 +253,115 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
                 label=view.planned_label, gid="stg-planned")
 
     if view.reason:
-        ax.text(0.02, 0.97, textwrap.fill("INFEASIBLE: " + view.reason, 70),
+        ax.text(0.02, 0.97, textwrap.fill("INFEASIBLE: " + view.reason, 90),
                 transform=ax.transAxes, va="top", ha="left", fontsize=8, color="darkred",
                 parse_math=False, gid="stg-reason",
                 bbox={"boxstyle": "round", "fc": "white", "ec": "darkred", "alpha": 0.9})
 
+    # A margin below s0 keeps the cone edge at v_min = 0 (the line s = s0) in sight.
+    pad = 0.02 * (extent[3] - extent[2])
     ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
+    ax.set_ylim(extent[2] - pad, extent[3] + pad)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("s along path")
+    ax.set_ylabel(f"s along path [{length}]")
     ax.set_title(view.title)
-    ax.legend(handles=ax.get_legend_handles_labels()[0] + handles, fontsize=6.5,
-              loc="lower right", framealpha=0.85)
+    _tidy(ax)
+    _legend(ax, handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+            framealpha=0.9, borderaxespad=0.0)
     fig.tight_layout()
     amap = _axes_map(fig, ax)
     return to_data_uri(fig), amap
 
 
 def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float | None,
-                  a_max: float | None, reference: dict | None = None) -> str:
-    """Speed and acceleration over time against the nominal speed and the limits."""
-    fig = new_figure(7.0, 4.4)
+                  a_max: float | None, reference: Samples | None = None, *,
+                  colour: str = "tab:blue", units: Units,
+                  subtask_ends: tuple[float, ...] = ()) -> str:
+    """Speed and acceleration over time against the nominal speed and the limits;
+    ``subtask_ends``: the times the object reached each subtask's end."""
+    fig = new_figure(_WIDTH, 5.0)
     ax_v, ax_a = fig.subplots(2, 1, sharex=True)
     t = np.asarray(samples.t, float)
-    ax_v.plot(t, samples.v, color="tab:red", lw=1.5, label="planned v", gid="motion-v")
+    ax_v.plot(t, samples.v, color=colour, lw=1.8, label="planned v", gid="motion-v")
     if reference is not None:
         ax_v.plot(reference.t, reference.v, color="k", lw=1.0, ls="-.",
                   label="fresh plan v")
-    ax_v.axhline(v0, color="k", ls=":", lw=1, label="nominal speed", gid="motion-v0")
+    ax_v.axhline(v0, color="k", ls=":", lw=1, label=f"nominal speed {v0:g}",
+                 gid="motion-v0")
     if v_max is not None:
-        ax_v.axhline(v_max, color="tab:green", ls="--", lw=0.8, label="v_max",
-                     gid="motion-v_max")
+        ax_v.axhline(v_max, **_V_MAX_STYLE, label=f"v_max = {v_max:g}", gid="motion-v_max")
     if v_min is not None:
-        ax_v.axhline(v_min, color="tab:green", ls="--", lw=0.8, label="v_min",
-                     gid="motion-v_min")
-    ax_v.set_ylabel("v")
-    ax_v.legend(fontsize=6.5, loc="best")
+        ax_v.axhline(v_min, **_V_MIN_STYLE, label=f"v_min = {v_min:g}", gid="motion-v_min")
     if len(t):
-        ax_a.step(t, samples.a, where="post", color="tab:orange", lw=1.2, label="planned a",
+        ax_a.step(t, samples.a, where="post", color=colour, lw=1.4, label="planned a",
                   gid="motion-a")
     if a_max is not None:
-        ax_a.axhline(a_max, color="tab:green", ls="--", lw=0.8, label="+-a_max",
+        ax_a.axhline(a_max, color="tab:red", ls="--", lw=0.9, label=f"±a_max = ±{a_max:g}",
                      gid="motion-a_max")
-        ax_a.axhline(-a_max, color="tab:green", ls="--", lw=0.8, gid="motion-minus-a_max")
+        ax_a.axhline(-a_max, color="tab:red", ls="--", lw=0.9, gid="motion-minus-a_max")
     ax_a.axhline(0.0, color="0.6", lw=0.5)
-    ax_a.set_ylabel("a")
+    # The last subtask's end is the arrival; the others are marked where they were reached.
+    for n, te in enumerate(subtask_ends):
+        last = n == len(subtask_ends) - 1
+        for ax in (ax_v, ax_a):
+            style = {"color": "k", "ls": "-", "lw": 0.6} if last else _SUBTASK_STYLE
+            label = "_" if ax is ax_a else ("arrival" if last else
+                                            "subtask end reached" if n == 0 else "_")
+            ax.axvline(te, **style, gid=f"motion-subtask-end-{n}", label=label)
+    ax_v.set_ylabel(f"v [{units.speed}]")
+    ax_a.set_ylabel(f"a [{units.acceleration}]")
     ax_a.set_xlabel("t [s]")
-    ax_a.legend(fontsize=6.5, loc="best")
+    for ax in (ax_v, ax_a):
+        _tidy(ax)
+        _legend(ax, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                borderaxespad=0.0)
     ax_v.set_title("velocity and acceleration")
     fig.tight_layout()
     return to_data_uri(fig)
 
 
-def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]]) -> str:
-    """Clearance (distance - (R_i + R_j)) over time against zero, one curve per object."""
-    fig = new_figure(7.0, 2.8)
+@dataclass(frozen=True)
+class Closest:
+    """The point of minimum clearance to annotate: ``clearance`` to ``other`` at ``t``,
+    the object then at ``(x, y)``."""
+
+    other: str
+    clearance: float
+    t: float
+    x: float
+    y: float
+
+
+def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]], *,
+                     units: Units, closest: Closest | None = None) -> str:
+    """Clearance (distance − (R_i + R_j)) over time against zero, one curve per object,
+    with the point of minimum clearance annotated."""
+    length = units.length
+    fig = new_figure(_WIDTH, 3.4)
     ax = fig.add_subplot(1, 1, 1)
     for name, t, c, col in curves:
         ax.plot(t, c, lw=1.2, color=col, label=name, gid=f"clearance-{name}")
     ax.axhline(0.0, color="k", lw=1.2, label="zero (contact)", gid="clearance-zero")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("clearance")
-    ax.set_title("clearance over time")
+    ax.set_ylabel(f"clearance [{length}]")
+    ax.set_title("clearance over time (distance − (R_i + R_j))")
     if curves:
         finite = np.concatenate([c[np.isfinite(c)] for _, _, c, _ in curves] + [np.zeros(1)])
         top = float(np.percentile(finite, 90)) if finite.size else 1.0
-        ax.set_ylim(min(float(finite.min()), 0.0) - 0.05 * max(top, 1.0), max(top, 1.0) * 1.1)
+        ax.set_ylim(min(float(finite.min()), 0.0) - 0.08 * max(top, 1.0), max(top, 1.0) * 1.1)
     else:
         ax.text(0.5, 0.5, "no object to avoid", transform=ax.transAxes, ha="center")
-    ax.legend(fontsize=6.5, loc="upper right")
+    if closest is not None and math.isfinite(closest.clearance):
+        ax.plot([closest.t], [closest.clearance], marker="v", ms=8, color="k", ls="none",
+                gid="clearance-min", zorder=5, clip_on=False)
+        ax.annotate(f"min {_signed(closest.clearance)} {length} to {closest.other}\n"
+                    f"t = {closest.t:.2f} s at ({closest.x:.1f}, {closest.y:.1f})",
+                    (closest.t, closest.clearance), xytext=(10, 14),
+                    textcoords="offset points", fontsize=7.5, parse_math=False,
+                    bbox={"boxstyle": "round", "fc": "white", "ec": "0.5", "alpha": 0.9},
+                    arrowprops={"arrowstyle": "-", "color": "0.4"})
+    _tidy(ax)
+    _legend(ax, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     return to_data_uri(fig)
 

@@ -7,6 +7,7 @@ every disk is drawn to scale with its safety distance R as radius.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from html import escape
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from tigrid.model.geometry import Motion
 from tigrid.tolerances import SAME_TIME
+from tigrid.units import Units
 
 N_FRAMES = 400
 
@@ -28,6 +30,21 @@ class Actor:
     colour: str
     path_xy: np.ndarray          # (n, 2) points along the path
     motion: Motion               # the plan's motion (samples), for the timeline
+
+
+@dataclass(frozen=True)
+class ClosestMark:
+    """A controllable object's closest approach in the plan: clearance to ``other`` at
+    ``t``, the two centres then at ``(x, y)`` and ``(other_x, other_y)``."""
+
+    object: str
+    other: str
+    clearance: float
+    t: float
+    x: float
+    y: float
+    other_x: float
+    other_y: float
 
 
 @dataclass(frozen=True)
@@ -60,17 +77,70 @@ class _World:
 
 
 def _f(v: float) -> str:
-    return f"{v:.3f}".rstrip("0").rstrip(".")
+    text = f"{v:.3f}".rstrip("0").rstrip(".")
+    return "0" if text == "-0" else text
 
 
-def workspace_svg(actors: list[Actor], conflicts: list[ConflictMark]) -> str:
-    """Inline SVG of the workspace: paths, disks to scale, starts, goals, conflict points.
+class _Labels:
+    """Places text labels near their anchors without overlapping the ones placed before.
+
+    Box sizes are estimated from the font size (0.6 em per character), which is enough
+    to keep labels apart; a label pushed away from its anchor gets a leader line.
+    """
+
+    def __init__(self, unit: float, width: float, height: float):
+        self.u, self.width, self.height = unit, width, height
+        self.boxes: list[tuple[float, float, float, float]] = []
+
+    def reserve(self, x: float, y: float, text: str, size: float, anchor: str = "start"):
+        w = 0.6 * size * len(text)
+        x0 = x - w if anchor == "end" else x
+        self.boxes.append((x0, y - size, x0 + w, y + 0.25 * size))
+
+    def place(self, X: float, Y: float, text: str, size: float) -> tuple[float, float, bool]:
+        """(x, y) of the text's baseline start, and whether it moved off its first place."""
+        w, h, u = 0.6 * size * len(text), 1.25 * size, self.u
+        best, best_overlap = None, math.inf
+        for ring in (1.0, 2.0, 3.2, 4.6, 6.2):
+            for dx, dy in ((1, 1), (1, -1), (-1, 1), (-1, -1), (0, 1.4), (0, -1.4),
+                           (1.4, 0), (-1.4, 0)):
+                x0 = X + (2 * u * ring if dx > 0 else -w - 2 * u * ring if dx < 0 else -w / 2)
+                y1 = Y + dy * 2.5 * u * ring + (h if dy > 0 else 0)
+                box = (x0, y1 - h, x0 + w, y1)
+                if box[0] < 0 or box[2] > self.width or box[1] < 0 or box[3] > self.height:
+                    continue
+                overlap = sum(_area(box, other) for other in self.boxes)
+                if overlap < best_overlap:
+                    best, best_overlap = box, overlap
+                if overlap == 0:
+                    break
+            if best_overlap == 0:
+                break
+        if best is None:
+            best = (X + 2 * u, Y, X + 2 * u + w, Y + h)
+        self.boxes.append(best)
+        moved = math.hypot((best[0] + best[2]) / 2 - X, (best[1] + best[3]) / 2 - Y) > 6 * u
+        return best[0], best[3] - 0.25 * size, moved
+
+
+def _area(a, b) -> float:
+    dx = min(a[2], b[2]) - max(a[0], b[0])
+    dy = min(a[3], b[3]) - max(a[1], b[1])
+    return dx * dy if dx > 0 and dy > 0 else 0.0
+
+
+def workspace_svg(actors: list[Actor], conflicts: list[ConflictMark],
+                  closest: list[ClosestMark], units: Units) -> str:
+    """Inline SVG of the workspace: paths, disks to scale, starts, goals, nominal conflict
+    points and each controllable object's point of minimum clearance in the plan.
 
     Each object's moving disk is ``<circle class="mover" id="mover-<i>">`` (``i`` its
     index in ``actors``), placed at its start; the timeline script moves it.
     """
     w = _World(actors)
     u = w.unit
+    labels = _Labels(u, w.width, w.height)
+    length = escape(units.length)
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" id="workspace" class="workspace" '
            f'viewBox="0 0 {_f(w.width)} {_f(w.height)}" role="img" '
            f'aria-label="workspace: paths, disks to scale, starts, goals, conflict points">',
@@ -79,12 +149,23 @@ def workspace_svg(actors: list[Actor], conflicts: list[ConflictMark]) -> str:
     # Frame ticks in world units, so distances can be read off the picture.
     for x in _ticks(w.xmin, w.xmax):
         X, _ = w.xy(x, 0)
+        if X > w.width - 9 * u:
+            continue  # the axis label's place
         out.append(f'<text x="{_f(X)}" y="{_f(w.height - 0.6 * u)}" font-size="{_f(2 * u)}" '
                    f'fill="#888" text-anchor="middle">{_f(x)}</text>')
     for y in _ticks(w.ymin, w.ymax):
         _, Y = w.xy(0, y)
+        if Y < 5 * u:
+            continue  # the axis label's place
         out.append(f'<text x="{_f(0.6 * u)}" y="{_f(Y)}" font-size="{_f(2 * u)}" '
                    f'fill="#888">{_f(y)}</text>')
+    out.append(f'<text class="axis-label" x="{_f(w.width - 0.8 * u)}" '
+               f'y="{_f(w.height - 0.6 * u)}" font-size="{_f(2 * u)}" fill="#666" '
+               f'text-anchor="end">x [{length}]</text>')
+    out.append(f'<text class="axis-label" x="{_f(0.6 * u)}" y="{_f(2.4 * u)}" '
+               f'font-size="{_f(2 * u)}" fill="#666">y [{length}]</text>')
+    labels.reserve(w.width - 0.8 * u, w.height - 0.6 * u, f"x [{units.length}]", 2 * u, "end")
+    labels.reserve(0.6 * u, 2.4 * u, f"y [{units.length}]", 2 * u)
     for a in actors:
         pts = " ".join("{},{}".format(*map(_f, w.xy(x, y))) for x, y in a.path_xy)
         dash = "" if a.controllable else f' stroke-dasharray="{_f(1.5 * u)},{_f(u)}"'
@@ -111,14 +192,39 @@ def workspace_svg(actors: list[Actor], conflicts: list[ConflictMark]) -> str:
         ly = sy + 4 * u if sy < 5 * u else sy - 1.5 * u
         out.append(f'<text x="{_f(lx)}" y="{_f(ly)}" font-size="{_f(2.6 * u)}" '
                    f'text-anchor="{anchor}" fill="{a.colour}">{escape(a.name)}</text>')
+        labels.reserve(lx, ly, a.name, 2.6 * u, anchor)
     for c in conflicts:
         X, Y = w.xy(c.x, c.y)
+        text = f"t = {c.t:.1f} s"
+        lx, ly, moved = labels.place(X, Y, text, 2.2 * u)
+        leader = (f'<line x1="{_f(X)}" y1="{_f(Y)}" x2="{_f(lx)}" y2="{_f(ly - 0.7 * u)}" '
+                  f'stroke="#000" stroke-width="{_f(0.15 * u)}"/>') if moved else ""
         out.append(f'<g class="conflict"><title>nominal conflict: {escape(c.a)} and '
                    f'{escape(c.b)} at t = {c.t:.2f} s, ({c.x:.1f}, {c.y:.1f})</title>'
                    f'<circle cx="{_f(X)}" cy="{_f(Y)}" r="{_f(1.6 * u)}" fill="none" '
-                   f'stroke="#000" stroke-width="{_f(0.5 * u)}"/>'
-                   f'<text x="{_f(X + 2 * u)}" y="{_f(Y + 3.5 * u)}" font-size="{_f(2.2 * u)}" '
-                   f'fill="#000">t={c.t:.1f}</text></g>')
+                   f'stroke="#000" stroke-width="{_f(0.5 * u)}"/>{leader}'
+                   f'<text class="conflict-label" x="{_f(lx)}" y="{_f(ly)}" '
+                   f'font-size="{_f(2.2 * u)}" fill="#000">{text}</text></g>')
+    for c in closest:
+        colour = next(a.colour for a in actors if a.name == c.object)
+        (X, Y), (OX, OY) = w.xy(c.x, c.y), w.xy(c.other_x, c.other_y)
+        text = (f"{c.object} min {c.clearance:.2f} {units.length} ({c.other}, {c.t:.1f} s)"
+                .replace("-", "−"))
+        lx, ly, moved = labels.place(X, Y, text, 2 * u)
+        leader = (f'<line x1="{_f(X)}" y1="{_f(Y)}" x2="{_f(lx)}" y2="{_f(ly - 0.7 * u)}" '
+                  f'stroke="{colour}" stroke-width="{_f(0.15 * u)}"/>') if moved else ""
+        d = 1.3 * u
+        out.append(f'<g class="min-clearance" data-object="{escape(c.object)}">'
+                   f'<title>{escape(c.object)}: minimum clearance {c.clearance:.3f} {length} '
+                   f'to {escape(c.other)} at t = {c.t:.2f} s, ({c.x:.1f}, {c.y:.1f})</title>'
+                   f'<line x1="{_f(X)}" y1="{_f(Y)}" x2="{_f(OX)}" y2="{_f(OY)}" '
+                   f'stroke="{colour}" stroke-width="{_f(0.3 * u)}" '
+                   f'stroke-dasharray="{_f(0.6 * u)}"/>'
+                   f'<path d="M{_f(X)},{_f(Y - d)} L{_f(X + d)},{_f(Y)} L{_f(X)},{_f(Y + d)} '
+                   f'L{_f(X - d)},{_f(Y)} z" fill="{colour}" stroke="#000" '
+                   f'stroke-width="{_f(0.2 * u)}"/>{leader}'
+                   f'<text x="{_f(lx)}" y="{_f(ly)}" font-size="{_f(2 * u)}" '
+                   f'fill="{colour}">{escape(text)}</text></g>')
     for i, a in enumerate(actors):
         X, Y = w.xy(*a.path_xy[0])
         out.append(f'<circle class="mover" id="mover-{i}" data-object="{escape(a.name)}" '
