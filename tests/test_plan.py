@@ -340,10 +340,10 @@ def test_stay_arrives_only_where_the_goal_stays_free():
 
 
 def test_crossing_time_does_not_cancel_for_tiny_accelerations():
-    from tigrid.planning.profile import _crossing
+    from tigrid.planning.profile import crossing
 
     for a in (0.0, 1e-14, 1e-12, -1e-12, 2.0, -2.0):
-        tau = _crossing(0.5, 10.0, a, 0.1)
+        tau = crossing(0.5, 10.0, a, 0.1)
         assert 10.0 * tau + 0.5 * a * tau**2 == pytest.approx(0.5, rel=1e-12)
 
 

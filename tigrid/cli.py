@@ -22,6 +22,7 @@ from tigrid.errors import PlanFileError, ScenarioError
 from tigrid.files import check_writable, write_atomic
 from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
+from tigrid.model.settings import ProfileKind
 
 EXIT_VIOLATION = 1
 EXIT_BAD_INPUT = 2
@@ -62,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="plan file to write (default: plan.json)")
     plan.add_argument("--solver", choices=[s.value for s in Solver])
     plan.add_argument("--objective", choices=[o.value for o in Objective])
+    plan.add_argument("--profile", choices=[k.value for k in ProfileKind],
+                      help="speed profile: optimal (default, piecewise-jerk QP in the "
+                           "corridor) or paper (the paper's tracker)")
     plan.add_argument("--regions", choices=[r.value for r in Regions])
     plan.add_argument("--ds", type=_positive_float, help="STG cell length (length units)")
     _add_param_option(plan)
@@ -325,6 +329,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     check_writable(args.output)  # before the work, not after it
     # The planner verifies every object it plans; the plan file needs nothing more.
     result = pipeline.run(scenario, solver=args.solver, objective=args.objective,
+                          profile=args.profile,
                           regions=args.regions, ds=args.ds, verify=False, details=False).plan
     result.write(args.output)
     _warn_fallback()

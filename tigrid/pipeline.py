@@ -168,7 +168,7 @@ class Run:
 
 
 def run(scenario: Scenario, *, solver: str | None = None, objective: str | None = None,
-        regions: str | None = None, ds: float | None = None,
+        regions: str | None = None, ds: float | None = None, profile: str | None = None,
         plan_file: str | os.PathLike | None = None, replan: bool = True,
         verify: bool = True, details: bool = True) -> Run:
     """Plan ``scenario`` (or load ``plan_file``), verify the plan and measure it.
@@ -177,7 +177,7 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
     ----------
     scenario : Scenario
         A loaded scenario.
-    solver, objective, regions, ds
+    solver, objective, regions, ds, profile
         Override the scenario's ``[planning]`` values (a fresh plan only; a plan file's
         fresh reference uses the file's settings).
     plan_file : path, optional
@@ -195,7 +195,8 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
     reference = None
     legs: Mapping[str, tuple[Leg, ...]] = {}
     if plan_file is None:
-        planned = plan(scenario, solver=solver, objective=objective, regions=regions, ds=ds)
+        planned = plan(scenario, solver=solver, objective=objective, regions=regions, ds=ds,
+                       profile=profile)
         shown, legs = planned.plan, planned.legs
         timings["plan_s"] = time.perf_counter() - clock
     else:

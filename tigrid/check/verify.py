@@ -33,7 +33,8 @@ class Violation:
     """One way a plan breaks the rules: a collision, a limit or a malformed profile."""
 
     object: str
-    kind: str  # collision, v_max, v_min, a_max, start, goal, samples, path, status
+    kind: str  # collision, v_max, v_min, a_max, j_max, a_lat_max, start, goal, samples,
+    #            path, status
     t: float
     x: float
     y: float
@@ -159,15 +160,17 @@ def object_motion(obj: ObjectSpec, samples: Samples | None,
     if samples is None:
         return nominal_motion(obj, after_goal)
     return PiecewiseMotion(path_of(obj), obj.radius, obj.name, samples.t, samples.s,
-                           samples.v, samples.a, after_goal)
+                           samples.v, samples.a, after_goal, samples.j)
 
 
 def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
     """Check one controllable object's samples against its limits and its path.
 
     Starts at s = 0, t = start_time and nominal speed; reaches the path's end; s, v and a
-    consistent with constant acceleration between samples; v within [v_min, v_max];
-    |a| <= a_max; x, y on the path.
+    consistent with constant jerk between samples (constant acceleration when the samples
+    carry no ``j``); v within [v_min, v_max] and |a| <= a_max in continuous time; |j| <=
+    j_max and a continuous a when the object has ``j_max``; v^2 kappa <= a_lat_max when it
+    has ``a_lat_max``; x, y on the path.
     """
     t, s, v, a, x, y = samples.t, samples.s, samples.v, samples.a, samples.x, samples.y
     path = path_of(obj)
@@ -188,29 +191,81 @@ def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
     if np.any(h <= 0):
         add("samples", int(np.argmax(h <= 0)), "sample times must increase")
         return found
-    s_next = s[:-1] + v[:-1] * h + 0.5 * a[:-1] * h**2
-    v_next = v[:-1] + a[:-1] * h
+    j = np.zeros_like(t) if samples.j is None else samples.j
+    s_next = s[:-1] + h * (v[:-1] + h * (0.5 * a[:-1] + h * j[:-1] / 6.0))
+    v_next = v[:-1] + h * (a[:-1] + 0.5 * h * j[:-1])
     bad = np.flatnonzero((np.abs(s_next - s[1:]) > SAMPLE_RTOL * scale)
                          | (np.abs(v_next - v[1:]) > SAMPLE_RTOL * max(obj.v_max, 1.0)))
     if bad.size:
-        add("samples", int(bad[0]), f"s, v and a disagree with constant acceleration at "
+        model = "constant acceleration" if samples.j is None else "constant jerk"
+        add("samples", int(bad[0]), f"s, v and a disagree with {model} at "
                                     f"{bad.size} sample(s)")
+    # Speed in continuous time: between samples it is the quadratic v + a tau + j tau^2/2,
+    # whose extremum lies at an end or where the acceleration vanishes.
+    v_peak, v_low = _speed_range(v, a, j, h)
     v_hi = obj.v_max * (1 + LIMIT_RTOL)
     v_lo = obj.v_min - LIMIT_RTOL * obj.v_max
-    for kind, mask, what in (("v_max", v > v_hi, f"speed {{:g}} > v_max {obj.v_max:g}"),
-                             ("v_min", v < v_lo, f"speed {{:g}} < v_min {obj.v_min:g}")):
+    for kind, values, mask, what in (
+            ("v_max", v_peak, v_peak > v_hi, f"speed {{:g}} > v_max {obj.v_max:g}"),
+            ("v_min", v_low, v_low < v_lo, f"speed {{:g}} < v_min {obj.v_min:g}")):
         if mask.any():
             k = int(np.argmax(mask))
-            add(kind, k, what.format(v[k]))
-    over = np.abs(a[:-1]) > obj.a_max * (1 + LIMIT_RTOL)
+            add(kind, k, what.format(values[k]))
+    # The acceleration is linear between samples: its ends bound it.
+    a_end = np.maximum(np.abs(a[:-1]), np.abs(a[:-1] + j[:-1] * h))
+    over = a_end > obj.a_max * (1 + LIMIT_RTOL)
     if over.any():
         k = int(np.argmax(over))
-        add("a_max", k, f"|a| = {abs(a[k]):g} > a_max {obj.a_max:g}")
+        add("a_max", k, f"|a| = {a_end[k]:g} > a_max {obj.a_max:g}")
+    found += _jerk_and_lateral(obj, samples, j, h, v_peak, path)
     xy = path.position(s)
     off = np.hypot(xy[..., 0] - x, xy[..., 1] - y)
     if np.any(off > SAMPLE_RTOL * scale):
         k = int(np.argmax(off))
         add("path", k, f"x, y are {off[k]:g} off the path at s={s[k]:g}")
+    return found
+
+
+def _speed_range(v: np.ndarray, a: np.ndarray, j: np.ndarray,
+                 h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Largest and smallest speed over each sample interval (length n - 1), exactly."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(j[:-1] != 0, -a[:-1] / j[:-1], 0.0)
+    tau = np.clip(np.nan_to_num(tau), 0.0, h)
+    inner = v[:-1] + tau * (a[:-1] + 0.5 * j[:-1] * tau)
+    ends = np.stack([v[:-1], v[1:], inner])
+    return ends.max(axis=0), ends.min(axis=0)
+
+
+def _jerk_and_lateral(obj: ObjectSpec, samples: Samples, j: np.ndarray, h: np.ndarray,
+                      v_peak: np.ndarray, path) -> list[Violation]:
+    """``j_max`` (and, with it, no jump in ``a`` between samples) and ``a_lat_max``
+    (``v^2 kappa`` with the interval's peak speed and largest curvature)."""
+    found: list[Violation] = []
+
+    def add(kind: str, k: int, detail: str) -> None:
+        found.append(Violation(obj.name, kind, float(samples.t[k]), float(samples.x[k]),
+                               float(samples.y[k]), detail))
+
+    a = samples.a
+    if obj.j_max is not None and a.size > 1:
+        over = np.abs(j[:-1]) > obj.j_max * (1 + LIMIT_RTOL)
+        if over.any():
+            k = int(np.argmax(over))
+            add("j_max", k, f"|j| = {abs(j[k]):g} > j_max {obj.j_max:g}")
+        jump = np.abs(a[:-1] + j[:-1] * h - a[1:])
+        bad = np.flatnonzero(jump > SAMPLE_RTOL * obj.a_max)
+        if bad.size:
+            add("j_max", int(bad[0]) + 1, f"the acceleration jumps by {jump[bad[0]]:g} "
+                                          f"(infinite jerk) at {bad.size} sample(s)")
+    if obj.a_lat_max is not None and a.size > 1:
+        kappa = path.max_curvature(samples.s[:-1], samples.s[1:])
+        lateral = v_peak**2 * kappa
+        over = lateral > obj.a_lat_max * (1 + LIMIT_RTOL)
+        if over.any():
+            k = int(np.argmax(over))
+            add("a_lat_max", k, f"lateral acceleration v^2/r = {lateral[k]:g} > a_lat_max "
+                                f"{obj.a_lat_max:g}")
     return found
 
 

@@ -99,6 +99,20 @@ class Route:
         angle = np.where(turn == 0, line, arc)
         return np.arctan2(np.sin(angle), np.cos(angle))  # wrap to (-pi, pi]
 
+    def curvature(self, s: ArrayLike) -> np.ndarray:
+        """|curvature| at arc length s: 1 / r on arcs, 0 on lines, shape ``s.shape``."""
+        idx, _ = self._locate(s)
+        return np.where(self._turn[idx] == 0, 0.0, 1.0 / self._radius[idx])
+
+    def max_curvature(self, s_lo: ArrayLike, s_hi: ArrayLike) -> np.ndarray:
+        """Largest |curvature| over each closed stretch ``[s_lo, s_hi]`` of the path."""
+        s_lo, s_hi = np.broadcast_arrays(np.asarray(s_lo, float), np.asarray(s_hi, float))
+        out = np.zeros(s_lo.shape)
+        for i in np.flatnonzero(self._turn != 0):
+            touches = (s_lo <= self.segment_ends[i]) & (s_hi >= self._segment_starts[i])
+            out = np.where(touches, np.maximum(out, 1.0 / self._radius[i]), out)
+        return out
+
     def is_straight(self) -> bool:
         """True when the whole path is one straight line (lines only, all one direction)."""
         if np.any(self._turn != 0):
@@ -181,33 +195,52 @@ class NominalMotion(Motion):
 
 
 class PiecewiseMotion(Motion):
-    """Piecewise constant acceleration between knots, as in a plan file's samples.
+    """Piecewise constant jerk between knots, as in a plan file's samples.
 
-    On ``[t[k], t[k+1]]``: ``s = s[k] + v[k] tau + a[k] tau^2 / 2`` with ``tau = t - t[k]``.
-    Before ``t[0]`` s stays at ``s[0]``, after ``t[-1]`` at ``s[-1]``.
+    On ``[t[k], t[k+1]]``: ``s = s[k] + v[k] tau + a[k] tau^2 / 2 + j[k] tau^3 / 6`` with
+    ``tau = t - t[k]`` (``j`` None or zero: constant acceleration). Before ``t[0]`` s stays at
+    ``s[0]``, after ``t[-1]`` at ``s[-1]``.
     """
 
     def __init__(self, path: Route, radius: float, name: str, t, s, v, a,
-                 after_goal: AfterGoal = AfterGoal.VANISH):
+                 after_goal: AfterGoal = AfterGoal.VANISH, j=None):
         self.path, self.radius, self.name = path, float(radius), name
         self.t, self.s_knots, self.v, self.a = (np.asarray(x, dtype=float) for x in (t, s, v, a))
+        self.j = np.zeros_like(self.t) if j is None else np.asarray(j, dtype=float)
         if not (self.t.ndim == 1 and self.t.shape == self.s_knots.shape == self.v.shape
-                == self.a.shape and self.t.size >= 1):
-            raise ValueError("t, s, v, a must be 1-D arrays of one length >= 1")
+                == self.a.shape == self.j.shape and self.t.size >= 1):
+            raise ValueError("t, s, v, a (and j) must be 1-D arrays of one length >= 1")
         if np.any(np.diff(self.t) <= 0):
             raise ValueError("knot times t must be strictly increasing")
         self.t_start, self.t_end = float(self.t[0]), float(self.t[-1])
         self.after_goal = after_goal
-        v_next = self.v[:-1] + self.a[:-1] * np.diff(self.t)
-        self.v_bound = float(np.max(np.abs(np.concatenate([self.v, v_next]))))
+        self.v_bound = float(speed_bound(self.v, self.a, self.j, np.diff(self.t)))
 
     def s(self, t: ArrayLike) -> np.ndarray:
         t = np.clip(np.asarray(t, dtype=float), self.t_start, self.t_end)
         # At t == t_end, k is the last knot and tau = 0: s is exactly s[-1].
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1)
         tau = t - self.t[k]
-        s = self.s_knots[k] + self.v[k] * tau + 0.5 * self.a[k] * tau**2
+        s = self.s_knots[k] + tau * (self.v[k] + tau * (0.5 * self.a[k]
+                                                        + tau * self.j[k] / 6.0))
         return np.clip(s, 0.0, self.path.length)
+
+
+def speed_bound(v: np.ndarray, a: np.ndarray, j: np.ndarray, h: np.ndarray) -> float:
+    """Largest |speed| of a piecewise-jerk motion, exact over every interval.
+
+    ``v, a, j`` at the knots (length n), ``h`` the n - 1 interval lengths. Within an
+    interval the speed is the quadratic ``v + a tau + j tau^2 / 2``; its extremum lies at
+    an end or where ``a + j tau = 0``.
+    """
+    v, a, j, h = (np.asarray(x, dtype=float) for x in (v, a, j, h))
+    v0, a0, j0 = v[:-1], a[:-1], j[:-1]
+    ends = v0 + a0 * h + 0.5 * j0 * h**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(j0 != 0, -a0 / j0, 0.0)
+    tau = np.clip(np.nan_to_num(tau), 0.0, h)
+    inner = v0 + a0 * tau + 0.5 * j0 * tau**2
+    return float(np.max(np.abs(np.concatenate([v, ends, inner]))))
 
 
 def nominal_motion(obj: ObjectSpec, after_goal: AfterGoal = AfterGoal.VANISH) -> NominalMotion:

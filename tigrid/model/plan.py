@@ -57,6 +57,10 @@ class Samples:
     heading : ndarray or None
         Direction of travel, radians counter-clockwise from +x; None for a plan file
         that does not carry it (formats.md makes it optional).
+    j : ndarray or None
+        Jerk from this sample to the next (constant in between, so ``a`` is linear there
+        and ``a`` holds at the sample itself); None for a plan file without it, where
+        ``a`` is constant between samples.
     """
 
     t: np.ndarray
@@ -66,8 +70,10 @@ class Samples:
     x: np.ndarray
     y: np.ndarray
     heading: np.ndarray | None = None
+    j: np.ndarray | None = None
 
-    KEYS: ClassVar[tuple[str, ...]] = ("t", "s", "v", "a", "x", "y", "heading")
+    KEYS: ClassVar[tuple[str, ...]] = ("t", "s", "v", "a", "x", "y", "heading", "j")
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("heading", "j")
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -310,8 +316,10 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
     _require(isinstance(raw, dict), source, where, "key 'samples': must be an object")
     arrays = {}
     for key in Samples.KEYS:
-        if key == "heading" and key not in raw:
-            continue  # formats.md's plan files have no heading: it follows from the path
+        if key in Samples.OPTIONAL and key not in raw:
+            # formats.md's plan files have no heading (it follows from the path) and no
+            # jerk (constant acceleration between samples).
+            continue
         _require(key in raw, source, where, f"key 'samples.{key}': missing")
         try:
             values = np.asarray(raw[key], dtype=float)

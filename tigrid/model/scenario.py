@@ -77,6 +77,8 @@ class ObjectSpec:
     a_max: float | None
     start: Point
     path: tuple[Segment, ...]
+    j_max: float | None = None
+    a_lat_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -234,7 +236,7 @@ def _point(value: Any, key: str, where: _Where) -> Point:
 _TOP_KEYS = ("name", "description", "units", "planning", "object")
 _PLANNING_KEYS = Settings.KEYS
 _OBJECT_KEYS = tuple(f.name for f in dataclasses.fields(ObjectSpec))
-_CONTROL_KEYS = ("priority", "v_max", "v_min", "a_max")
+_CONTROL_KEYS = ("priority", "v_max", "v_min", "a_max", "j_max", "a_lat_max")
 _SEGMENT_KEYS = ("line", "arc", "sweep", "arrive")
 
 
@@ -274,12 +276,12 @@ def _parse_object(raw: dict, index: int, source: str) -> ObjectSpec:
     control = _parse_control(raw, speed, where) if controllable else _no_control(raw, where)
     start = _point(_required(raw, "start", where), "start", where)
     path = _parse_path(_required(raw, "path", where), start, start_time, controllable, where)
-    return ObjectSpec(name, controllable, control[0], radius, speed, start_time, *control[1:],
-                      start, path)
+    return ObjectSpec(name, controllable, control[0], radius, speed, start_time, *control[1:4],
+                      start, path, *control[4:])
 
 
 def _parse_control(raw: dict, speed: float, where: _Where):
-    """(priority, v_max, v_min, a_max) of a controllable object."""
+    """(priority, v_max, v_min, a_max, j_max, a_lat_max) of a controllable object."""
     priority = _required(raw, "priority", where)
     if isinstance(priority, bool) or not isinstance(priority, int):
         where.fail("priority", f"must be an integer, got {describe(priority)}")
@@ -294,14 +296,16 @@ def _parse_control(raw: dict, speed: float, where: _Where):
     if v_min >= speed:
         where.fail("v_min", f"must be < speed ({speed}), got {v_min}")
     a_max = _positive(_required(raw, "a_max", where), "a_max", where)
-    return priority, v_max, v_min, a_max
+    j_max = _positive(raw["j_max"], "j_max", where) if "j_max" in raw else None
+    a_lat_max = _positive(raw["a_lat_max"], "a_lat_max", where) if "a_lat_max" in raw else None
+    return priority, v_max, v_min, a_max, j_max, a_lat_max
 
 
 def _no_control(raw: dict, where: _Where):
     for key in _CONTROL_KEYS:
         if key in raw:
             where.fail(key, "only for controllable objects (set controllable = true)")
-    return None, None, None, None
+    return None, None, None, None, None, None
 
 
 def _parse_path(raw: Any, start: Point, start_time: float, controllable: bool,

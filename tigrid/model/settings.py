@@ -45,8 +45,16 @@ class Solver(Enum):
     FMM = "fmm"
 
 
+class ProfileKind(Enum):
+    OPTIMAL = "optimal"
+    PAPER = "paper"
+
+
 _ENUMS: dict[str, type[Enum]] = {"objective": Objective, "regions": Regions,
-                                 "after_goal": AfterGoal, "solver": Solver}
+                                 "after_goal": AfterGoal, "solver": Solver,
+                                 "profile": ProfileKind}
+# The optimal profile's objective weights may be 0 (that term off); other numbers are > 0.
+_WEIGHTS = ("weight_speed", "weight_accel", "weight_jerk")
 
 Fail = Callable[[str, str], NoReturn]
 
@@ -75,20 +83,25 @@ class Settings:
     control_cycle: float = 0.1
     sample_dt: float = 0.01
     solver: Solver = Solver.RELAX
+    profile: ProfileKind = ProfileKind.OPTIMAL
+    weight_speed: float = 1.0
+    weight_accel: float = 0.1
+    weight_jerk: float = 0.01
 
     KEYS: ClassVar[tuple[str, ...]] = (
         "objective", "regions", "after_goal", "ds", "horizon", "control_cycle", "sample_dt",
-        "solver")
+        "solver", "profile", "weight_speed", "weight_accel", "weight_jerk")
     # What a run may change; the rest describes the scenario's world (after_goal) and its
     # plan file (control_cycle, sample_dt), which the verifier reads from the scenario.
-    OVERRIDABLE: ClassVar[tuple[str, ...]] = ("objective", "regions", "solver", "ds", "horizon")
+    OVERRIDABLE: ClassVar[tuple[str, ...]] = ("objective", "regions", "solver", "ds", "horizon",
+                                              "profile")
 
     @classmethod
     def parse(cls, raw: Mapping[str, Any], fail: Fail) -> Settings:
         """Validate a ``[planning]`` mapping of known keys; ``fail(key, message)`` raises."""
         values: dict[str, Any] = {}
         for key, value in raw.items():
-            values[key] = _enum(value, key, fail) if key in _ENUMS else _positive(value, key, fail)
+            values[key] = _value(value, key, fail)
         settings = cls(**values)
         ratio = settings.control_cycle / settings.sample_dt
         if abs(ratio - round(ratio)) > COUNT * max(1.0, ratio) or round(ratio) < 1:
@@ -112,8 +125,7 @@ class Settings:
 
         raw = {key: (value.value if isinstance(value, Enum) else value)
                for key, value in changes.items() if value is not None}
-        given = {key: _enum(v, key, fail) if key in _ENUMS else _positive(v, key, fail)
-                 for key, v in raw.items()}
+        given = {key: _value(v, key, fail) for key, v in raw.items()}
         return dataclasses.replace(self, **given)
 
     def grid(self, *, length: float, speed: float, start_time: float, desired: float,
@@ -162,6 +174,17 @@ class Settings:
         raw = {key: data[key] for key in cls.KEYS
                if key in data and data[key] not in (None, DEFAULT)}
         return cls.parse(raw, fail)
+
+
+def _value(value: Any, key: str, fail: Fail) -> Any:
+    if key in _ENUMS:
+        return _enum(value, key, fail)
+    if key in _WEIGHTS:
+        if isinstance(value, int | float) and not isinstance(value, bool) and value == 0:
+            return 0.0
+        if isinstance(value, int | float) and not isinstance(value, bool) and value < 0:
+            fail(key, f"must be >= 0, got {float(value)}")
+    return _positive(value, key, fail)
 
 
 def _enum(value: Any, key: str, fail: Fail) -> Enum:

@@ -3,11 +3,14 @@
 Per object (Sects. 3-4 of the paper): its STG against everything it must avoid
 (uncontrolled objects at their nominal motion, higher priorities at their planned one),
 cone reachability (``planning.reach``), the Eikonal front from the goal
-(``planning.eikonal``), the backward trace (``planning.trace``), the acceleration-limited
-profile (``planning.profile``) and the continuous-time check against the exact geometry
-(``check.verify``). A result that fails the check is never reported: the planner retries
-with a front that keeps away from the regions, a gentler profile and a finer grid, and
-otherwise reports the object infeasible with the reason.
+(``planning.eikonal``), the backward trace (``planning.trace``), the speed profile and the
+continuous-time check against the exact geometry (``check.verify``). The profile is
+``optimal`` (default: a piecewise-jerk QP inside the corridor of the traced path,
+``planning.corridor`` and ``planning.optimal``) or ``paper`` (the paper's tracker,
+``planning.profile``). A result that fails the check is never reported: the planner tries
+the other homotopy (the front from another goal cell), then a front that keeps away from
+the regions, a gentler profile and a finer grid, and otherwise reports the object
+infeasible with the reason.
 """
 
 from __future__ import annotations
@@ -26,9 +29,11 @@ from tigrid.errors import PlanningError, ScenarioError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
 from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
-from tigrid.model.settings import Settings
+from tigrid.model.settings import ProfileKind, Settings
 from tigrid.planning import eikonal, reach
-from tigrid.planning.profile import Limits, Profile, constant, join, samples, track
+from tigrid.planning.corridor import corridor
+from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights
+from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
 from tigrid.planning.stg import STG, build_stg, object_grid
 from tigrid.planning.trace import trace
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
@@ -39,6 +44,12 @@ STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "t
 # paper's method as it stands; the later ones keep the speed path further from the regions
 # (fast marching square: the front slows down near them) and track it more tightly.
 _ATTEMPTS = ((1, 0, 1), (1, 0, 4), (1, 4, 2), (1, 4, 8), (1, 10, 4), (2, 8, 4), (2, 16, 8))
+# The optimal profile needs no preview; its attempts are the homotopy the objective picks,
+# the other one (the front from the other end of the reachable goal cells), then fronts
+# that keep away from the regions and finer grids: (ds divisor, slow-down cells, goal cell).
+_OPTIMAL_ATTEMPTS = ((1, 0, "objective"), (1, 0, "other"), (1, 4, "objective"),
+                     (1, 10, "objective"), (2, 0, "objective"), (2, 0, "other"),
+                     (2, 16, "objective"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,14 +117,14 @@ class _Blocked(Exception):
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
          ds: float | None = None, horizon: float | None = None,
-         broad_phase: bool = True) -> Planned:
+         profile: str | ProfileKind | None = None, broad_phase: bool = True) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
     ----------
     scenario : Scenario
         A loaded scenario.
-    solver, objective, regions, ds, horizon
+    solver, objective, regions, ds, horizon, profile
         Override the scenario's ``[planning]`` values (:meth:`Settings.override`; a bad
         value raises ScenarioError).
     broad_phase : bool
@@ -130,7 +141,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
-                                          horizon=horizon)
+                                          horizon=horizon, profile=profile)
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
     runtime.ensure_init()
@@ -150,6 +161,16 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
                   {key: round(value, 6) for key, value in timings.items()}, runtime.settings(),
                   scenario.units)
     return Planned(result, legs)
+
+
+def _coast(start: Start, s_end: float) -> Profile:
+    """A leg shorter than half a cycle at the start speed: keep the start acceleration
+    (no jerk) until ``s_end``; a QP over a sliver of a cycle is ill-conditioned."""
+    a = 0.0 if start.a is None else start.a
+    tau = crossing(s_end - start.s, start.v, a, np.inf)
+    return Profile(np.array([start.t, start.t + tau]), np.array([start.s, s_end]),
+                   np.array([start.v, start.v + a * tau]), np.array([a]), start.t + tau,
+                   s_end, np.zeros(1))
 
 
 def _motion_of(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan | None) -> Motion:
@@ -189,11 +210,18 @@ class _ObjectPlanner:
         if nominal_check and nominal_check.problem is None:
             return self._result(Status.UNCHANGED, None, nominal_check, [])
         reason = None
-        for divisor, slowdown, preview_divisor in _ATTEMPTS:
-            preview = max(2 * self.settings.control_cycle, self.preview / preview_divisor)
+        if self.settings.profile is ProfileKind.OPTIMAL:
+            attempts = [(divisor, slowdown, goal, None)
+                        for divisor, slowdown, goal in _OPTIMAL_ATTEMPTS]
+        else:
+            attempts = [(divisor, slowdown, "objective", preview_divisor)
+                        for divisor, slowdown, preview_divisor in _ATTEMPTS]
+        for divisor, slowdown, goal, preview_divisor in attempts:
+            preview = (None if preview_divisor is None else
+                       max(2 * self.settings.control_cycle, self.preview / preview_divisor))
             try:
                 profile, legs = self._attempt(self.grid.ds / divisor, slowdown * divisor,
-                                              preview)
+                                              preview, goal)
             except _Blocked as blocked:
                 reason = reason or str(blocked)
                 continue
@@ -205,9 +233,9 @@ class _ObjectPlanner:
 
     # -- one attempt -------------------------------------------------------------------------
 
-    def _attempt(self, ds: float, slowdown_cells: float,
-                 preview: float) -> tuple[Profile, list[Leg]]:
-        t_a, s_a, v_a = self.obj.start_time, 0.0, self.obj.speed
+    def _attempt(self, ds: float, slowdown_cells: float, preview: float | None,
+                 goal: str) -> tuple[Profile, list[Leg]]:
+        t_a, s_a, v_a, a_a = self.obj.start_time, 0.0, self.obj.speed, None
         profiles, legs = [], []
         for s_end, desired in self.legs:
             if s_end - s_a < SAME_POINT:
@@ -216,11 +244,15 @@ class _ObjectPlanner:
                 t_a, s_a, v_a = (float(profiles[-1].t[-1]), float(profiles[-1].s[-1]),
                                  float(profiles[-1].v[-1]))
                 continue
-            leg = self._leg(s_a, s_end, t_a, desired, ds, slowdown_cells)
+            leg = self._leg(s_a, s_end, t_a, desired, ds, slowdown_cells, goal)
             clock = time.perf_counter()
-            profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
-                            cycle=self.settings.control_cycle, preview=preview, s_end=s_end,
-                            t_limit=self.t_limit + self.path.length / self.obj.v_max)
+            if preview is None:
+                profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
+            else:
+                profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
+                                cycle=self.settings.control_cycle, preview=preview,
+                                s_end=s_end,
+                                t_limit=self.t_limit + self.path.length / self.obj.v_max)
             self.timings["profile_s"] += time.perf_counter() - clock
             if profile is None:
                 raise _Blocked(f"the velocity profile does not reach s={s_end:g} by "
@@ -228,10 +260,37 @@ class _ObjectPlanner:
             profiles.append(profile)
             legs.append(leg)
             t_a, s_a, v_a = float(profile.t[-1]), float(profile.s[-1]), float(profile.v[-1])
+            a_a = float(profile.a[-1] + profile.jerk[-1] * (profile.t[-1] - profile.t[-2]))
         return join(profiles), legs
 
+    def _optimal(self, leg: Leg, start: Start, s_end: float, desired: float) -> Profile:
+        """The piecewise-jerk QP profile of one leg inside its corridor."""
+        obj, settings = self.obj, self.settings
+        final = s_end >= self.path.length - SAME_POINT
+        if s_end - start.s < 0.5 * start.v * settings.control_cycle:
+            return _coast(start, s_end)
+        bounds = Bounds(obj.v_min, obj.v_max, obj.a_max, obj.j_max, obj.a_lat_max)
+        weights = Weights(settings.weight_speed, settings.weight_accel, settings.weight_jerk)
+        qp = LegQP(corridor(leg.stg, leg.speed_path), self.path, start, s_end, bounds,
+                   weights, obj.speed, settings.control_cycle, settings.sample_dt,
+                   guess=(leg.speed_path[:, 1], leg.speed_path[:, 0]))
+        t_min = start.t
+        if settings.after_goal is AfterGoal.STAY and final:
+            # The object stays at its goal: it may arrive only once the goal stays free.
+            blocked = np.flatnonzero(leg.stg.forbidden[-1])
+            if blocked.size:
+                t_min = max(t_min, float(leg.stg.t[blocked[-1]] + 0.5 * leg.stg.dt))
+        t_max = float(leg.stg.t[-1])
+        try:
+            if settings.objective is Objective.EARLIEST:
+                return qp.earliest(t_min, t_max, on_cycle=not final)
+            return qp.on_time(desired, t_min, t_max, on_cycle=not final)
+        except Infeasible as exc:
+            raise _Blocked(f"no jerk-limited motion in the corridor of the front: {exc}") \
+                from None
+
     def _leg(self, s_a: float, s_b: float, t_a: float, desired: float, ds: float,
-             slowdown_cells: float) -> Leg:
+             slowdown_cells: float, goal: str = "objective") -> Leg:
         if t_a >= self.t_limit:
             raise _Blocked(f"subtask ending at s={s_b:g} starts after the horizon "
                            f"(t={self.t_limit:g} s)")
@@ -253,7 +312,7 @@ class _ObjectPlanner:
         ahead = reach.forward(free, (0, 0), lattice, wait)
         if not ahead[-1].any():
             raise _Blocked(self._unreachable(stg, ahead, s_b))
-        source = (stg.shape[0] - 1, self._goal_cell(stg, ahead[-1], desired, s_b))
+        source = (stg.shape[0] - 1, self._goal_cell(stg, ahead[-1], desired, s_b, goal))
         goal = np.zeros_like(free)
         goal[source] = True
         domain = reach.corridor(ahead & reach.backward(free, goal, lattice, wait), lattice)
@@ -281,9 +340,11 @@ class _ObjectPlanner:
                        slowdown_cells=float(slowdown_cells))
         return Leg(stg, T, speed_path, source, self.settings.solver.value, speed, grid)
 
-    def _goal_cell(self, stg: STG, reachable: np.ndarray, desired: float, s_b: float) -> int:
+    def _goal_cell(self, stg: STG, reachable: np.ndarray, desired: float, s_b: float,
+                   goal: str = "objective") -> int:
         """The goal-line cell the front starts from: the reachable one nearest the desired
-        arrival (on_time) or the earliest reachable one (earliest)."""
+        arrival (on_time) or the earliest reachable one (earliest); ``goal="other"``
+        swaps the two (another homotopy when the first one's corridor is infeasible)."""
         if self.settings.after_goal is AfterGoal.STAY and s_b >= self.path.length:
             # The object stays at its goal: it may arrive only where the goal stays free.
             later = np.logical_or.accumulate(stg.forbidden[-1][::-1])[::-1]
@@ -293,7 +354,7 @@ class _ObjectPlanner:
                                                     "the goal, where the object stays,"))
             reachable = reachable & ~later
         cells = np.flatnonzero(reachable)
-        if self.settings.objective is Objective.EARLIEST:
+        if (self.settings.objective is Objective.EARLIEST) == (goal == "objective"):
             # Not the whole goal line: the distance to it is not the arrival time, and the
             # trace would pass an obstacle on the nearer side instead of the earlier one.
             return int(cells[0])

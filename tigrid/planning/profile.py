@@ -35,19 +35,22 @@ class Limits:
 
 @dataclass(frozen=True)
 class Profile:
-    """Constant acceleration per control cycle.
+    """Constant jerk per control cycle (zero jerk: the paper's constant acceleration).
 
     Attributes
     ----------
     t, s, v : ndarray, shape (n + 1,)
         Cycle knots: time, distance along the path, speed. The last knot is the first
-        cycle boundary at or after ``arrival``.
+        cycle boundary at or after ``arrival`` (the optimal profile: ``arrival`` itself,
+        so its last cycle may be shorter or slightly longer than the others).
     a : ndarray, shape (n,)
-        Acceleration within each cycle.
+        Acceleration at the start of each cycle.
     arrival : float
         When ``s`` reaches ``s_end``.
     s_end : float
         The distance along the path that ends the leg.
+    j : ndarray, shape (n,) or None
+        Jerk within each cycle; None for constant acceleration.
     """
 
     t: np.ndarray
@@ -56,12 +59,18 @@ class Profile:
     a: np.ndarray
     arrival: float
     s_end: float
+    j: np.ndarray | None = None
+
+    @property
+    def jerk(self) -> np.ndarray:
+        """Jerk per cycle, zeros for constant acceleration."""
+        return np.zeros_like(self.a) if self.j is None else self.j
 
     def ending_at(self, s_end: float) -> Profile:
         """The same motion, ended where it first reaches ``s_end`` (at or before its end)."""
         k = int(np.argmax(self.s[1:] >= s_end))
         cycle = self.t[k + 1] - self.t[k]
-        arrival = self.t[k] + _crossing(s_end - self.s[k], self.v[k], self.a[k], cycle)
+        arrival = self.t[k] + crossing(s_end - self.s[k], self.v[k], self.a[k], cycle)
         return Profile(self.t[:k + 2], self.s[:k + 2], self.v[:k + 2], self.a[:k + 1],
                        float(arrival), s_end)
 
@@ -114,7 +123,7 @@ def track(speed_path: np.ndarray, *, t0: float, v_start: float, limits: Limits, 
         v.append(v_next)
         a.append(ak)
         if s_next >= s_end:
-            arrival = tk + _crossing(s_end - sk, vk, ak, cycle)
+            arrival = tk + crossing(s_end - sk, vk, ak, cycle)
             return Profile(np.array(t), np.array(s), np.array(v), np.array(a), arrival, s_end)
     return None
 
@@ -136,7 +145,9 @@ def join(profiles: list[Profile]) -> Profile:
     s = np.concatenate([first.s] + [p.s[1:] for p in profiles[1:]])
     v = np.concatenate([first.v] + [p.v[1:] for p in profiles[1:]])
     a = np.concatenate([p.a for p in profiles])
-    return Profile(t, s, v, a, last.arrival, last.s_end)
+    j = (None if all(p.j is None for p in profiles)
+         else np.concatenate([p.jerk for p in profiles]))
+    return Profile(t, s, v, a, last.arrival, last.s_end, j)
 
 
 def samples(profile: Profile, path: Route, start_time: float,
@@ -144,25 +155,30 @@ def samples(profile: Profile, path: Route, start_time: float,
     """Plan-file samples: every ``sample_dt`` from ``start_time``, the last one at arrival.
 
     ``control_cycle`` is a multiple of ``sample_dt`` (the loader checks), so every sample
-    interval lies inside one cycle and ``a`` is exact between consecutive samples.
+    interval lies inside one cycle and the motion between consecutive samples is exactly
+    the cycle's polynomial: ``a`` and ``j`` are the acceleration at the sample and the
+    jerk to the next one.
     """
-    per_cycle = round(float(np.mean(np.diff(profile.t))) / sample_dt)
-    j = np.arange(int(np.floor((profile.arrival - start_time) / sample_dt)) + 1)
-    j = j[start_time + j * sample_dt < profile.arrival - SAME_TIME]
+    cycles = profile.a.size
+    per_cycle = max(1, round(float(profile.t[1] - profile.t[0]) / sample_dt))
+    i = np.arange(int(np.floor((profile.arrival - start_time) / sample_dt)) + 1)
+    i = i[start_time + i * sample_dt < profile.arrival - SAME_TIME]
     # Index arithmetic, not a search over float knots: a sample on a cycle boundary must
-    # take the acceleration of the cycle that follows it.
-    n = np.append(np.minimum(j // per_cycle, profile.a.size - 1), profile.a.size - 1)
-    tau = np.append((j - n[:-1] * per_cycle) * sample_dt, profile.arrival - profile.t[-2])
-    t = np.append(start_time + j * sample_dt, profile.arrival)
-    a = profile.a[n]
-    s = profile.s[n] + profile.v[n] * tau + 0.5 * a * tau**2
-    v = profile.v[n] + a * tau
+    # take the polynomial of the cycle that follows it; samples past the last full cycle
+    # belong to the last (possibly shorter or longer) one.
+    n = np.append(np.minimum(i // per_cycle, cycles - 1), cycles - 1)
+    t = np.append(start_time + i * sample_dt, profile.arrival)
+    tau = np.append((i - n[:-1] * per_cycle) * sample_dt, profile.arrival - profile.t[-2])
+    a0, j = profile.a[n], profile.jerk[n]
+    s = profile.s[n] + tau * (profile.v[n] + tau * (0.5 * a0 + tau * j / 6.0))
+    v = profile.v[n] + tau * (a0 + 0.5 * j * tau)
+    a = a0 + j * tau
     s[-1] = profile.s_end
     xy = path.position(s)
-    return Samples(t, s, v, a, xy[..., 0], xy[..., 1], path.heading(s))
+    return Samples(t, s, v, a, xy[..., 0], xy[..., 1], path.heading(s), j)
 
 
-def _crossing(distance: float, v: float, a: float, cycle: float) -> float:
+def crossing(distance: float, v: float, a: float, cycle: float) -> float:
     """Time within a cycle to cover ``distance`` from speed ``v`` at acceleration ``a``.
 
     The smaller root of ``a tau^2 / 2 + v tau = distance`` in the form that does not

@@ -1,0 +1,235 @@
+"""The optimal profile: corridor, piecewise-jerk QP, j_max / a_lat_max and their checks."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from tigrid.check.verify import check_limits, verify_plan
+from tigrid.errors import ScenarioError
+from tigrid.model.geometry import Route, path_of
+from tigrid.model.plan import Samples
+from tigrid.model.scenario import Line, load_scenario, parse_scenario
+from tigrid.planning.corridor import corridor
+from tigrid.planning.optimal import Bounds, LegQP, Start, Weights, free_path_time
+from tigrid.planning.planner import plan
+
+
+def _robot(**extra):
+    return {"name": "robot", "controllable": True, "priority": 1, "radius": 2.0,
+            "speed": 10.0, "v_max": 30.0, "a_max": 10.0, "start": [0.0, 0.0],
+            "path": [{"line": [100.0, 0.0]}], **extra}
+
+
+def _far():
+    return {"name": "far", "radius": 1.0, "speed": 1.0, "start": [0.0, 500.0],
+            "path": [{"line": [10.0, 500.0]}]}
+
+
+@pytest.mark.parametrize("v0, v_max, a_max, length", [
+    (10.0, 12.0, 10.0, 100.0),  # the lattice's slopes cannot express v_max / v0 = 1.2
+    (10.0, 30.0, 10.0, 100.0), (10.0, 30.0, 2.0, 100.0), (5.0, 20.0, 1.0, 100.0),
+    (10.0, 11.0, 3.0, 60.0), (3.0, 25.0, 4.0, 150.0)])
+def test_earliest_on_a_free_path_is_within_half_a_percent_of_the_closed_form(
+        v0, v_max, a_max, length):
+    scenario = parse_scenario({"name": "free", "planning": {"objective": "earliest"},
+                               "object": [_robot(speed=v0, v_max=v_max, a_max=a_max,
+                                                 path=[{"line": [length, 0.0]}]), _far()]})
+    result = plan(scenario).plan
+    best = free_path_time(length, v0, v_max, a_max)
+    if v0 == 10.0 and v_max == 12.0:
+        assert best == pytest.approx(8.35)
+    obj = result.object("robot")
+    assert obj.status == "planned", obj.reason
+    assert best <= obj.arrival <= 1.005 * best
+    assert verify_plan(scenario, result) == []
+
+
+def _free_qp(bounds, path=None, length=100.0):
+    path = path or Route((0.0, 0.0), [Line((length, 0.0))])
+    from tigrid.planning.corridor import Corridor
+    t = np.arange(0.0, 40.0, 0.05)
+    free = Corridor(t, 0.05, np.full(t.size, -np.inf), np.full(t.size, np.inf),
+                    np.full(t.size, -1), np.full(t.size, -1), ())
+    return LegQP(free, path, Start(0.0, 0.0, 10.0), path.length, bounds, Weights(), 10.0,
+                 0.1, 0.01)
+
+
+@pytest.mark.parametrize("solver", ["clarabel", "osqp"])
+def test_every_bound_holds_exactly_at_the_knots(solver):
+    bounds = Bounds(v_min=2.0, v_max=14.0, a_max=3.0, j_max=5.0)
+    qp = _free_qp(bounds)
+    qp.solver = solver
+    for profile in (qp.on_time(6.5, 0.0, 39.0, False), qp.earliest(0.0, 39.0, False)):
+        h = np.diff(profile.t)
+        a_end = profile.a + profile.jerk * h
+        assert np.all(np.abs(np.concatenate([profile.a, a_end])) <= bounds.a_max)
+        assert np.all(np.abs(profile.jerk) <= bounds.j_max)
+        assert np.all((profile.v >= bounds.v_min) & (profile.v <= bounds.v_max))
+        np.testing.assert_allclose(profile.v[1:], profile.v[:-1] + h * (
+            profile.a + 0.5 * h * profile.jerk), rtol=0, atol=1e-12)
+        assert profile.s[0] == 0.0 and profile.v[0] == 10.0
+        assert profile.s[-1] == pytest.approx(100.0, abs=1e-6)
+
+
+def test_on_time_arrives_at_the_desired_time_and_else_nearest():
+    qp = _free_qp(Bounds(0.0, 30.0, 10.0))
+    assert qp.on_time(7.3, 0.0, 39.0, False).arrival == pytest.approx(7.3)
+    # 3 s is faster than the free-path optimum (4 s): the nearest feasible is the earliest.
+    early = qp.on_time(3.0, 0.0, 39.0, False).arrival
+    assert 4.0 <= early <= 4.0 * 1.005
+
+
+def test_corridor_is_collision_free_against_the_exact_geometry(scenarios_dir):
+    # Points anywhere inside the corridor (not only on the traced path) keep the exact disk
+    # distance from every obstacle: the corridor is conservative in continuous time.
+    scenario = load_scenario(scenarios_dir / "paper_example2.toml")
+    planned = plan(scenario)
+    result = planned.plan
+    rng = np.random.default_rng(7)
+    from tigrid.check.verify import object_motion
+    checked = 0
+    for spec in scenario.controllable():
+        path = path_of(spec)
+        others = [object_motion(o, result.object(o.name).samples
+                                if o.controllable else None, scenario.planning.after_goal)
+                  for o in scenario.avoided_by(spec)]
+        for leg in planned.legs[spec.name]:
+            c = corridor(leg.stg, leg.speed_path)
+            t = rng.uniform(c.t[0], c.t[-1], 20000)
+            lo, hi = c.at(t)
+            lo = np.maximum(lo, leg.stg.s[0])
+            hi = np.minimum(hi, leg.stg.s[-1])
+            ok = lo <= hi
+            s = lo[ok] + rng.uniform(0, 1, ok.sum()) * (hi[ok] - lo[ok])
+            p = path.position(s)
+            for other in others:
+                present = other.present(t[ok])
+                q = other.position(t[ok])
+                d = np.hypot(*(p - q).T)
+                assert np.all(d[present] >= spec.radius + other.radius - 1e-9)
+                checked += present.sum()
+    assert checked > 10000
+
+
+def test_corridor_keeps_the_traced_path_inside(scenarios_dir):
+    scenario = load_scenario(scenarios_dir / "paper_example1.toml")
+    leg = plan(scenario).legs["object1"][0]
+    c = corridor(leg.stg, leg.speed_path)
+    s_path = np.interp(c.t, leg.speed_path[:, 1], leg.speed_path[:, 0])
+    assert np.mean((c.lo <= s_path + leg.stg.ds) & (s_path - leg.stg.ds <= c.hi)) > 0.99
+
+
+@pytest.mark.parametrize("name", ["paper_example1", "paper_example2"])
+@pytest.mark.parametrize("profile", ["optimal", "paper"])
+def test_paper_examples_plan_with_both_profiles(scenarios_dir, name, profile):
+    scenario = load_scenario(scenarios_dir / f"{name}.toml")
+    result = plan(scenario, profile=profile).plan
+    assert result.settings.profile.value == profile
+    assert verify_plan(scenario, result) == []
+    for spec in scenario.controllable():
+        assert result.object(spec.name).status in ("planned", "unchanged")
+    if profile == "optimal":
+        assert all(result.object(s.name).samples.j is not None for s in scenario.controllable())
+
+
+def _with(scenario, name, **changes):
+    objects = tuple(dataclasses.replace(o, **changes) if o.name == name else o
+                    for o in scenario.objects)
+    return dataclasses.replace(scenario, objects=objects)
+
+
+def test_j_max_and_a_lat_max_are_honoured_and_verified(scenarios_dir):
+    scenario = _with(load_scenario(scenarios_dir / "paper_example1.toml"), "object1",
+                     j_max=8.0, a_lat_max=6.0)
+    result = plan(scenario).plan
+    obj = result.object("object1")
+    assert obj.status == "planned", obj.reason
+    assert verify_plan(scenario, result) == []
+    samples = obj.samples
+    assert np.abs(samples.j[:-1]).max() <= 8.0
+    assert np.max(samples.v**2 / 60.0) <= 6.0
+    # The same plan breaks tighter limits, and verify says which.
+    tight = _with(scenario, "object1", j_max=1.0, a_lat_max=1.0)
+    kinds = {v.kind for v in verify_plan(tight, result)}
+    assert {"j_max", "a_lat_max"} <= kinds
+
+
+def test_verify_catches_jerk_and_acceleration_jumps():
+    scenario = parse_scenario({"name": "j", "object": [_robot(j_max=5.0), _far()]})
+    spec = scenario.object("robot")
+    t = np.linspace(0.0, 2.0, 21)
+    a = np.where(t < 1.0, 2.0, 0.0)  # a jump: infinite jerk
+    h = np.diff(t)
+    v = 10.0 + np.concatenate([[0.0], np.cumsum(a[:-1] * h)])
+    s = np.concatenate([[0.0], np.cumsum(v[:-1] * h + 0.5 * a[:-1] * h**2)])
+    xy = path_of(spec).position(s)
+    samples = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, np.zeros_like(t))
+    found = [v.kind for v in check_limits(spec, samples)]
+    assert "j_max" in found
+    # Constant jerk samples consistent with the model pass the consistency check.
+    j = np.full_like(t, 1.0)
+    a = 1.0 * t
+    v = 10.0 + 0.5 * t**2
+    s = 10.0 * t + t**3 / 6
+    xy = path_of(spec).position(s)
+    good = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, j)
+    assert "samples" not in [v.kind for v in check_limits(spec, good)]
+    bad = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, 2 * j)
+    assert "samples" in [v.kind for v in check_limits(spec, bad)]
+
+
+def test_speed_between_samples_is_checked_in_continuous_time():
+    scenario = parse_scenario({"name": "v", "object": [_robot(v_max=10.5), _far()]})
+    spec = scenario.object("robot")
+    # v rises then falls inside one sample interval: the peak (10.75) is above v_max while
+    # both samples are below it.
+    t = np.array([0.0, 1.0])
+    v, a, j = np.array([10.0, 10.0]), np.array([3.0, -3.0]), np.array([-6.0, 0.0])
+    s = np.array([0.0, 10.0 + 1.5 - 1.0])
+    xy = path_of(spec).position(s)
+    found = check_limits(spec, Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, j))
+    assert "v_max" in [f.kind for f in found]
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("j_max", -1.0, "key 'j_max': must be > 0, got -1.0"),
+    ("a_lat_max", "x", "key 'a_lat_max': must be a number, got string 'x'"),
+])
+def test_new_keys_are_validated(key, value, message):
+    with pytest.raises(ScenarioError, match=f"object 'robot': {message}"):
+        parse_scenario({"name": "bad", "object": [_robot(**{key: value}), _far()]}, "f.toml")
+
+
+def test_new_keys_only_for_controllable_objects():
+    far = _far() | {"j_max": 3.0}
+    with pytest.raises(ScenarioError, match="object 'far': key 'j_max': only for controllable"):
+        parse_scenario({"name": "bad", "object": [_robot(), far]}, "f.toml")
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("profile", "fast", "must be one of 'optimal', 'paper'"),
+    ("weight_jerk", -0.5, "key 'weight_jerk': must be >= 0, got -0.5"),
+])
+def test_profile_settings_are_validated(key, value, message):
+    with pytest.raises(ScenarioError, match=message):
+        parse_scenario({"name": "bad", "planning": {key: value},
+                        "object": [_robot(), _far()]}, "f.toml")
+
+
+def test_lateral_limit_slows_the_object_on_arcs_only():
+    # A line, a quarter circle of radius 20, a line: with a_lat_max = 5 the arc allows
+    # sqrt(100) = 10 at most; the lines allow v_max.
+    path = [{"line": [100.0, 0.0]}, {"arc": [100.0, 20.0], "sweep": 90.0},
+            {"line": [120.0, 120.0]}]
+    scenario = parse_scenario({"name": "arc", "planning": {"objective": "earliest"},
+                               "object": [_robot(path=path, a_lat_max=5.0), _far()]})
+    result = plan(scenario).plan
+    obj = result.object("robot")
+    assert obj.status == "planned", obj.reason
+    assert verify_plan(scenario, result) == []
+    route = path_of(scenario.object("robot"))
+    on_arc = route.curvature(obj.samples.s) > 0
+    assert obj.samples.v[on_arc].max() <= math.sqrt(5.0 * 20.0)
+    assert obj.samples.v[~on_arc].max() > 20.0
