@@ -161,11 +161,11 @@ def test_export_csv_has_one_row_per_sample_per_object(plan_file, capsys):
 
     table = pd.read_csv(StringIO(printed))
     plan = load_plan(plan_file)
-    assert list(table.columns) == ["object", "t", "s", "v", "a", "x", "y", "heading"]
+    assert list(table.columns) == ["object", "t", "s", "v", "a", "x", "y", "heading", "j"]
     assert len(table) == sum(len(obj.samples) for obj in plan.objects)
     for obj in plan.objects:
         rows = table[table["object"] == obj.name]
-        for key in ("t", "s", "v", "a", "x", "y", "heading"):
+        for key in ("t", "s", "v", "a", "x", "y", "heading", "j"):
             np.testing.assert_array_equal(rows[key].to_numpy(), getattr(obj.samples, key))
 
 
