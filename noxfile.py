@@ -40,3 +40,12 @@ def scaling(session: nox.Session) -> None:
     session.install("-e", ".[test]")  # scikit-fmm, the outside reference, is a test extra
     session.run("tigrid", "scale", *(session.posargs or ["--sizes", "128,256,512",
                                                          "--repeats", "3"]))
+
+
+@nox.session(default=False)
+def batch(session: nox.Session) -> None:
+    """Run a small batch study on 2 Dask workers into reports/batch/ (args go to `tigrid batch`)."""
+    session.install("-e", ".")
+    session.run("tigrid", "batch", *(session.posargs or [
+        "--generate", "crossing", "--count", "20", "--param", "a_max=2,4,8",
+        "--workers", "2", "-o", "reports/batch"]))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -194,10 +195,14 @@ def test_scheduler_started_outside(tmp_path):
             [str(dask), "worker", address, "--nthreads", "1", "--no-dashboard"], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         out = tmp_path / "out"
-        assert main(["batch", str(SCENARIOS / "shallow_crossing.toml"), "--param",
-                     "a_max=4,6", "--scheduler", address, "-o", str(out)]) == 0
+        assert main(["batch", str(SCENARIOS / "shallow_crossing.toml"), "--generate",
+                     "crossing", "--count", "2", "--seed", "7", "--param", "a_max=4,6",
+                     "--scheduler", address, "-o", str(out)]) == 0
         rows = pd.read_csv(out / "results.csv")
-        assert sorted(rows["params"]) == ["a_max=4", "a_max=6"]
+        assert sorted(rows["params"]) == ["a_max=4"] * 3 + ["a_max=6"] * 3
+        assert sorted(set(rows["scenario"])) == ["crossing-2-seed7", "crossing-2-seed8",
+                                                 "shallow-crossing"]
+        assert (out / "scenarios" / "crossing-2-seed8.toml").exists()
         assert set(rows["status"]) <= {"planned", "unchanged"}
         assert rows["worker"].nunique() == 1 and rows["worker"][0].startswith("tcp://")
     finally:
@@ -231,3 +236,29 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     page = (out / "index.html").read_text()
     assert "RuntimeError: injected fault" in page and "timed out after 3 s" in page
     assert f"tigrid report {files[1]}" in page
+
+
+def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    # 35 tasks: far from done when two have finished. Its own session: Ctrl-C at a
+    # terminal reaches the whole process group, workers included; so does this.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tigrid", "batch", str(SCENARIOS), "--param",
+         "a_max=3,4,5,6,7", "--workers", "2", "-o", str(out)], env=env,
+        start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / batch.JOURNAL
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and not (
+            journal.exists() and len(journal.read_text().splitlines()) >= 2):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr
+    finished = batch.Journal(out).read()
+    assert 2 <= len(finished) < 35
+    rows = pd.read_csv(out / "results.csv")
+    assert set(rows["task"]) == set(finished)
+    assert f"{len(finished)} task(s) run" in stdout

@@ -9,7 +9,7 @@ import pytest
 
 from tigrid.cli import main
 from tigrid.model.scenario import load_scenario, parse_scenario
-from tigrid.study.families import FLEET_LANE_SPACING, fleet, generate, to_toml
+from tigrid.study.families import FLEET_LANE_SPACING, crossing, fleet, generate, to_toml
 
 
 def _lanes_crossed(scenario) -> list[int]:
@@ -75,4 +75,34 @@ def test_generate_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert err.count("\n") == 1 and "need robots >= 1" in err
     assert not out.exists()
     assert main(["generate", "fleet", "-o", str(tmp_path / "no" / "f.toml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_crossing_obstacles_cross_the_robot_line_near_its_nominal_time():
+    for seed in range(20):
+        data = crossing(seed, obstacles=3)
+        assert data == crossing(seed, obstacles=3)
+        scenario = parse_scenario(tomllib.loads(to_toml(data)))
+        (robot,) = scenario.controllable()
+        assert len(scenario.uncontrolled()) == 3
+        for obj in scenario.uncontrolled():
+            (x0, y0), (x1, y1) = obj.start, obj.path[-1].end
+            assert np.sign(y0) != np.sign(y1)  # it crosses y = 0
+            x = x0 + (x1 - x0) * y0 / (y0 - y1)
+            assert 60 - 0.01 <= x <= 140 + 0.01
+            t_cross = np.hypot(x - x0, y0) / obj.speed
+            assert abs(t_cross - x / robot.speed) <= 1.5 + 0.01
+
+
+def test_generate_count_writes_a_directory_of_seeds(tmp_path, capsys):
+    out = tmp_path / "family"
+    assert main(["generate", "crossing", "--count", "3", "--seed", "4", "-o", str(out)]) == 0
+    names = sorted(p.name for p in out.glob("*.toml"))
+    assert names == ["crossing-2-seed4.toml", "crossing-2-seed5.toml", "crossing-2-seed6.toml"]
+    single = tmp_path / "one.toml"
+    assert main(["generate", "crossing", "--seed", "5", "-o", str(single)]) == 0
+    assert single.read_text() == (out / "crossing-2-seed5.toml").read_text()
+    assert load_scenario(single).name == "crossing-2-seed5"
+    assert main(["generate", "crossing", "--count", "2", "-o",
+                 str(tmp_path / "missing" / "dir")]) == 2
     assert "does not exist" in capsys.readouterr().err

@@ -105,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "skips the tasks already finished.")
     batch.add_argument("inputs", nargs="*", metavar="SCENARIO|DIR",
                        help="scenario files, or directories of them (*.toml)")
+    batch.add_argument("--generate", metavar="FAMILY",
+                       help="also plan COUNT generated scenarios of this family (written to "
+                            "DIR/scenarios/; see tigrid generate)")
+    batch.add_argument("--count", type=_positive_int, default=10,
+                       help="scenarios to generate (default: 10)")
+    batch.add_argument("--seed", type=int, default=0,
+                       help="seed of the first generated scenario (default: 0)")
     batch.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2",
                        help="sweep a [planning] key or an object key (every controllable "
                             "object; NAME.KEY for one object); repeat for a cross product")
@@ -172,6 +179,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_runtime_options(fleet)
     fleet.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     fleet.set_defaults(func=_cmd_bench_plan)
+    engine = stages.add_parser(
+        "batch", help="tigrid batch on a local cluster against the same tasks in one process")
+    engine.add_argument("--family", default="crossing",
+                        help="scenario family to generate (default: crossing)")
+    engine.add_argument("--count", type=_positive_int, default=200,
+                        help="scenarios, one task each (default: 200)")
+    engine.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    engine.add_argument("--workers", type=_positive_int, default=2,
+                        help="worker processes (default: 2)")
+    engine.add_argument("-o", "--output", metavar="DIR", default="reports/bench-batch",
+                        help="directory for the scenarios and the batch's results "
+                             "(default: reports/bench-batch)")
+    engine.set_defaults(func=_cmd_bench_batch)
     return parser
 
 
@@ -456,10 +476,21 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     from tigrid.study import batch
 
     params = [Param.parse(text) for text in args.param]
-    if not args.inputs:
-        raise ScenarioError("tigrid batch: no scenarios (give files or directories)")
-    tasks = batch.expand(batch.scenario_files(args.inputs), params)
+    if not args.inputs and not args.generate:
+        raise ScenarioError("tigrid batch: no scenarios (give files, directories or "
+                            "--generate FAMILY)")
+    files = batch.scenario_files(args.inputs)
     check_writable(args.output)
+    if args.generate:
+        from tigrid.study.families import FAMILIES, write_family
+
+        if args.generate not in FAMILIES:
+            raise ScenarioError(f"--generate: unknown family {args.generate!r}; known: "
+                                f"{', '.join(FAMILIES)}")
+        os.makedirs(args.output, exist_ok=True)
+        files += [str(path) for path in write_family(
+            args.generate, args.seed, args.count, os.path.join(args.output, "scenarios"))]
+    tasks = batch.expand(files, params)
     command = " ".join(["tigrid", "batch", *sys.argv[2:]]) if sys.argv[1:2] == ["batch"] else ""
     with batch.open_cluster(args.scheduler, args.workers, args.threads) as client:
         workers = len(client.scheduler_info(n_workers=-1)["workers"])
@@ -527,6 +558,29 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.csv:
         bench.write_csv(rows, args.csv)
         print(f"csv: {args.csv}")
+    return 0
+
+
+def _cmd_bench_batch(args: argparse.Namespace) -> int:
+    from tigrid.study import batch
+    from tigrid.study.families import FAMILIES, write_family
+
+    if args.family not in FAMILIES:
+        raise ScenarioError(f"--family: unknown family {args.family!r}; known: "
+                            f"{', '.join(FAMILIES)}")
+    check_writable(args.output)
+    os.makedirs(args.output, exist_ok=True)
+    files = write_family(args.family, args.seed, args.count,
+                         os.path.join(args.output, "scenarios"))
+    tasks = batch.expand([str(path) for path in files], [])
+    print(f"before: {batch.machine_line()}")
+    numbers = batch.measure_engine(tasks, args.workers, args.output)
+    print(f"after:  {batch.machine_line()}")
+    print(f"{numbers['tasks']} {args.family} tasks; one process: {numbers['sequential_s']:.1f} s;"
+          f" LocalCluster of {numbers['workers']} workers: {numbers['batch_s']:.1f} s "
+          f"(start-up {numbers['startup_s']:.1f} s); speed-up {numbers['speedup']:.2f}x")
+    print(f"planning on the workers {numbers['planning_s']:.1f} s in all; engine overhead "
+          f"{numbers['overhead_per_task_s'] * 1e3:.0f} ms per task")
     return 0
 
 

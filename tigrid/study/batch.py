@@ -27,6 +27,8 @@ import logging
 import math
 import os
 import shlex
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -296,16 +298,20 @@ def _worker_plugin_class():
 
         ``per_host`` counts the worker processes on each host; a worker takes its host's
         cores / that count (at least 1), unless its environment sets ``TIGRID_THREADS``.
+        ``local``: the workers of tigrid's own cluster, which leave Ctrl-C to the batch
+        (it cancels the tasks, writes what finished and stops them).
         """
 
         name = "tigrid-taichi"
 
-        def __init__(self, per_host: dict[str, int]):
-            self.per_host = per_host
+        def __init__(self, per_host: dict[str, int], local: bool):
+            self.per_host, self.local = per_host, local
 
         def setup(self, worker) -> None:
             from tigrid import runtime
 
+            if self.local:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
             if not os.environ.get("TIGRID_THREADS", "").strip():
                 host = urlparse(worker.address).hostname or ""
                 share = max(1, runtime.available_cores() // self.per_host.get(host, 1))
@@ -342,21 +348,40 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             client = stack.enter_context(Client(scheduler, timeout="10s"))
         else:
             n = workers or runtime.available_cores()
+            # One task on a worker at a time (Dask's default saturation queues a second
+            # one there): a worker that dies, or is restarted after a timeout, then takes
+            # no other task with it.
             stack.enter_context(dask.config.set(
-                {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}))
+                {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                 "distributed.scheduler.worker-saturation": 1.0}))
             env = {"TIGRID_THREADS": str(threads)} if threads else {}
-            cluster = stack.enter_context(LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True,
-                dashboard_address=":0" if _has_dashboard() else None,
-                silence_logs=logging.ERROR, env=env))
+            # Worker processes started while SIGINT is ignored keep ignoring it (the
+            # plugin does the same for restarted ones): Ctrl-C is the batch's to handle.
+            with _sigint_ignored():
+                cluster = stack.enter_context(LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True,
+                    dashboard_address=":0" if _has_dashboard() else None,
+                    silence_logs=logging.ERROR, env=env))
             client = stack.enter_context(Client(cluster))
         per_host: dict[str, int] = {}
         for info in client.scheduler_info(n_workers=-1)["workers"].values():
             host = urlparse(info["host"] if "://" in info["host"] else
                             f"tcp://{info['host']}").hostname or ""
             per_host[host] = per_host.get(host, 0) + 1
-        client.register_plugin(_worker_plugin_class()(per_host))
+        client.register_plugin(_worker_plugin_class()(per_host, local=not scheduler))
         yield client
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _has_dashboard() -> bool:
@@ -656,3 +681,48 @@ def machine_line() -> str:
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "-"
     return f"cores available {runtime.available_cores()}, load average (1, 5, 15 min) {load}"
 
+
+
+# -- the engine against one process ------------------------------------------------------
+
+
+def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLike,
+                   threads: int | None = None) -> dict[str, float]:
+    """Time ``tasks`` one after the other in this process, then as a batch on a new
+    ``LocalCluster`` of ``workers`` processes (a benchmark; nothing asserts on it).
+
+    Returns
+    -------
+    dict
+        ``sequential_s``: the loop in this process, Taichi's start-up included;
+        ``batch_s``: :func:`open_cluster` and :func:`run_batch` end to end (cluster
+        start, Taichi on every worker, the tasks, the result files, the cluster's stop);
+        ``speedup``: their ratio; ``startup_s``: the cluster start with Taichi ready on
+        every worker; ``planning_s``: the sum of the tasks' planning time on the workers;
+        ``overhead_per_task_s``: worker time spent on anything but planning, per task,
+        ``(workers * (batch_s - startup_s) - planning_s) / tasks``.
+    """
+    from tigrid import runtime
+
+    if threads:
+        runtime.configure(threads=threads)
+    clock = time.perf_counter()
+    run_sequential(tasks)
+    sequential = time.perf_counter() - clock
+    out = Path(out_dir)
+    journal = out / JOURNAL
+    journal.unlink(missing_ok=True)  # every task runs
+    clock = time.perf_counter()
+    with open_cluster(workers=workers, threads=threads or 1) as client:
+        client.wait_for_workers(workers)
+        startup = time.perf_counter() - clock
+        result = run_batch(tasks, out, client)
+    batch = time.perf_counter() - clock
+    records = list(Journal(out).read().values())
+    planning = float(sum(r["task_s"] for r in records))
+    if result.failed:
+        raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
+    return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
+            "batch_s": batch, "speedup": sequential / batch, "startup_s": startup,
+            "planning_s": planning,
+            "overhead_per_task_s": (workers * (batch - startup) - planning) / len(tasks)}
