@@ -1,7 +1,7 @@
 """tigrid batch on a real Dask LocalCluster of worker processes (issue 12).
 
 One cluster of 2 single-threaded worker processes serves the module; the fault test
-restarts and kills its workers on purpose, so it runs last. Planning functions that inject
+restarts a worker and kills three on purpose, so it runs last. Planning functions that inject
 faults are defined here and shipped to the workers by value (cloudpickle), since the
 workers cannot import this test module.
 """
@@ -214,30 +214,6 @@ def test_scheduler_started_outside(tmp_path):
                 proc.kill()
 
 
-def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
-    # Last in the module: it restarts one worker and kills another twice.
-    names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]
-    files = [_copy(tmp_path, name) for name in names]
-    before = set(client.scheduler_info(n_workers=-1)["workers"])
-    out = tmp_path / "out"
-    result = batch.run_batch(batch.expand(files, []), out, client, timeout=3.0,
-                             plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
-    assert (result.ran, result.failed) == (8, 3)
-    rows = pd.read_csv(out / "results.csv").set_index("scenario")
-    assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
-    assert rows.loc["hang", "reason"] == "timed out after 3 s (--task-timeout)"
-    assert "KilledWorker" in rows.loc["kill", "reason"]
-    assert set(rows.loc[[n for n in names if n.startswith("ok")], "status"]) <= \
-        {"planned", "unchanged"}
-    assert np.isfinite(rows.loc["ok0", "arrival"])
-    # The hung task's worker was restarted (a new process), so its sleep really ended.
-    after = set(client.scheduler_info(n_workers=-1)["workers"])
-    assert rows.loc["hang", "worker"] in before and rows.loc["hang", "worker"] not in after
-    page = (out / "index.html").read_text()
-    assert "RuntimeError: injected fault" in page and "timed out after 3 s" in page
-    assert f"tigrid report {files[1]}" in page
-
-
 def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
@@ -262,3 +238,28 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     rows = pd.read_csv(out / "results.csv")
     assert set(rows["task"]) == set(finished)
     assert f"{len(finished)} task(s) run" in stdout
+
+
+def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
+    # Last in the module: it restarts one worker and kills three.
+    names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]
+    files = [_copy(tmp_path, name) for name in names]
+    before = set(client.scheduler_info(n_workers=-1)["workers"])
+    out = tmp_path / "out"
+    result = batch.run_batch(batch.expand(files, []), out, client, timeout=3.0,
+                             plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
+    rows = pd.read_csv(out / "results.csv").set_index("scenario")
+    assert (result.ran, result.failed) == (8, 3), rows[["status", "reason", "worker"]]
+    rows = pd.read_csv(out / "results.csv").set_index("scenario")
+    assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
+    assert rows.loc["hang", "reason"] == "timed out after 3 s (--task-timeout)"
+    assert "KilledWorker" in rows.loc["kill", "reason"]
+    assert set(rows.loc[[n for n in names if n.startswith("ok")], "status"]) <= \
+        {"planned", "unchanged"}
+    assert np.isfinite(rows.loc["ok0", "arrival"])
+    # The hung task's worker was restarted (a new process), so its sleep really ended.
+    after = set(client.scheduler_info(n_workers=-1)["workers"])
+    assert rows.loc["hang", "worker"] in before and rows.loc["hang", "worker"] not in after
+    page = (out / "index.html").read_text()
+    assert "RuntimeError: injected fault" in page and "timed out after 3 s" in page
+    assert f"tigrid report {files[1]}" in page

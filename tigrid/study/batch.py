@@ -55,8 +55,9 @@ SUMMARY_COLUMNS = ("params", "tasks", "failed_tasks", "objects", "success_rate",
                    "failed", "delay_p50", "delay_p90", "delay_max", "clearance_min",
                    "clearance_p10", "clearance_p50", "total_s_p50", "task_s_p50")
 FAILED = "failed"  # the status of every row of a task that gave no plan
-# Worker deaths a task may cause before it is failed (Dask's default is 3).
-ALLOWED_FAILURES = 1
+# Worker deaths a task may be part of and still be retried (Dask's default is 3). A task that
+# was running beside a fault (on a worker restarted after a timeout) has one strike too.
+ALLOWED_FAILURES = 2
 JOURNAL = "tasks.jsonl"
 
 log = logging.getLogger(__name__)
