@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -73,6 +74,7 @@ def test_plan_file_and_tables_state_the_units(tmp_path, capsys):
                    "speed deviation [ft]", "min clearance [ft]"):
         assert column in header
     assert "int|v" not in printed and "_s " not in header
+    assert not re.search(r"[+-]0\.00\b", printed)  # zero delays carry no sign
 
     assert main(["check", str(scenario)]) == 0
     printed = capsys.readouterr().out

@@ -383,6 +383,12 @@ def timings_line(timings: dict[str, float]) -> str:
     return "stage timings [ms]: " + ", ".join(parts)
 
 
+def _signed(value: float) -> str:
+    """Two decimals with a sign, and zero (however it rounds) unsigned."""
+    text = f"{value:+.2f}"
+    return "0.00" if float(text) == 0 else text
+
+
 def _warn_fallback() -> None:
     from tigrid import runtime
 
@@ -401,7 +407,7 @@ def plan_table(result) -> pd.DataFrame:
             "status": obj.status.value,
             "desired arrival [s]": f"{obj.desired_arrival:.2f}",
             "arrival [s]": f"{obj.arrival:.2f}",
-            "delay [s]": f"{obj.delay:+.2f}",
+            "delay [s]": _signed(obj.delay),
             f"max |a| [{units.acceleration}]": f"{obj.max_abs_a:.2f}",
             f"speed deviation [{units.length}]": f"{obj.speed_deviation:.2f}",
             f"min clearance [{units.length}]": "-" if not math.isfinite(obj.min_clearance)
