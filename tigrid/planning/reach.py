@@ -51,39 +51,80 @@ def forward(free: np.ndarray, start: tuple[int, int], lattice: list[Step],
             wait: bool) -> np.ndarray:
     """Cells reachable from ``start`` by lattice steps (and waiting, if ``wait``)."""
     n_s, n_t = free.shape
-    reach = np.zeros_like(free)
-    reach[start] = free[start]
+    # Rows are Python integers, bit m for column m: one step of one row is three
+    # operations on n_t-bit numbers instead of three numpy calls.
+    free_rows, oks = _bits(free), [_bits(step.ok) for step in lattice]
+    reach = [0] * n_s
+    reach[start[0]] = int(free[start]) << start[1]
     for k in range(start[0], n_s):
-        if wait:
-            reach[k] = _fill_up(reach[k], free[k])
         row = reach[k]
-        if not row.any():
+        if wait:
+            row = reach[k] = _fill_up(row, free_rows[k])
+        if not row:
             continue
-        for step in lattice:
+        for step, ok in zip(lattice, oks, strict=True):
             if k + step.c < n_s:
-                reach[k + step.c, step.d:] |= row[:n_t - step.d] & step.ok[k]
-    return reach
+                reach[k + step.c] |= (row & ok[k]) << step.d
+    return _unbits(reach, n_t)
 
 
 def backward(free: np.ndarray, target: np.ndarray, lattice: list[Step], wait: bool) -> np.ndarray:
     """Cells from which some cell of ``target`` is reachable by lattice steps."""
     n_s, n_t = free.shape
-    viable = target & free
+    oks = [_bits(step.ok) for step in lattice]
+    viable = _bits(target & free)
+    # Waiting fills towards later t, so backward it fills towards earlier t: bit-reversed.
+    reverse = _Reverse(n_t)
+    free_reversed = _bits(free[:, ::-1])
     for k in range(n_s - 1, -1, -1):
-        for step in lattice:
+        row = viable[k]
+        for step, ok in zip(lattice, oks, strict=True):
             if k + step.c < n_s:
-                viable[k, :n_t - step.d] |= viable[k + step.c, step.d:] & step.ok[k]
+                row |= (viable[k + step.c] >> step.d) & ok[k]
         if wait:
-            viable[k] = _fill_up(viable[k][::-1], free[k][::-1])[::-1]
-    return viable
+            row = reverse(_fill_up(reverse(row), free_reversed[k]))
+        viable[k] = row
+    return _unbits(viable, n_t)
 
 
-def _fill_up(reached: np.ndarray, free: np.ndarray) -> np.ndarray:
-    """Waiting: in each run of free cells, everything at or after a reached cell."""
-    index = np.arange(reached.size)
-    last_reached = np.maximum.accumulate(np.where(reached, index, -1))
-    last_blocked = np.maximum.accumulate(np.where(free, -1, index))
-    return free & (last_reached > last_blocked)
+def _fill_up(reached: int, free: int) -> int:
+    """Waiting: in each run of free bits, every bit at or after a reached one.
+
+    Adding a run's lowest reached bit carries through the rest of the run and clears it;
+    the complement of the sum marks those bits (the reached ones are put back).
+    """
+    reached &= free
+    return free & (~(free + reached) | reached)
+
+
+def _bits(mask: np.ndarray) -> list[int]:
+    """Each row of a 2-D bool array as an integer (bit m = column m)."""
+    packed = np.packbits(mask, axis=1, bitorder="little")
+    data, width = packed.tobytes(), packed.shape[1]
+    return [int.from_bytes(data[i:i + width], "little") for i in range(0, len(data), width)] \
+        if width else [0] * mask.shape[0]
+
+
+def _unbits(rows: list[int], n_t: int) -> np.ndarray:
+    """The inverse of :func:`_bits`: rows of ``n_t`` columns."""
+    width = (n_t + 7) // 8
+    data = b"".join(row.to_bytes(width, "little") for row in rows)
+    packed = np.frombuffer(data, dtype=np.uint8).reshape(len(rows), width)
+    return np.unpackbits(packed, axis=1, count=n_t, bitorder="little").astype(bool)
+
+
+class _Reverse:
+    """Reverses the order of ``n`` bits of an integer (by bytes, through a table)."""
+
+    _TABLE = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+
+    def __init__(self, n: int):
+        self.width = (n + 7) // 8
+        self.pad = 8 * self.width - n
+
+    def __call__(self, row: int) -> int:
+        data = row.to_bytes(self.width, "little").translate(self._TABLE)[::-1]
+        return int.from_bytes(data, "little") >> self.pad
 
 
 def corridor(domain: np.ndarray, lattice: list[Step]) -> np.ndarray:

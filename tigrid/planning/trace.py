@@ -150,12 +150,12 @@ class _Tracer:
     # -- the field ---------------------------------------------------------------------------
 
     def _corners(self, x, y):
+        """The four cells around (x, y) and their bilinear weights, as a list."""
         k0 = min(max(math.floor(x), 0), self.n_s - 2)
         m0 = min(max(math.floor(y), 0), self.n_t - 2)
         u, w = x - k0, y - m0
-        for dk, dm, weight in ((0, 0, (1 - u) * (1 - w)), (1, 0, u * (1 - w)),
-                               (0, 1, (1 - u) * w), (1, 1, u * w)):
-            yield k0 + dk, m0 + dm, weight
+        return ((k0, m0, (1 - u) * (1 - w)), (k0 + 1, m0, u * (1 - w)),
+                (k0, m0 + 1, (1 - u) * w), (k0 + 1, m0 + 1, u * w))
 
     def _score(self, x, y):
         """T at a candidate point; reaching the goal line beats every other step."""
