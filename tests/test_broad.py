@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import event, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from tigrid.check import broad
@@ -25,6 +25,8 @@ from tigrid.planning.stg import build_stg
 from tigrid.study.families import fleet
 
 STEP = 0.05
+# Piecewise motions draw one acceleration a second: generation is slow on a busy machine.
+_SLOW_OK = [HealthCheck.too_slow, HealthCheck.data_too_large]
 
 
 @st.composite
@@ -65,7 +67,7 @@ def motions(draw, name):
     return PiecewiseMotion(route, radius, name, t, s, v, a, after)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, suppress_health_check=_SLOW_OK)
 @given(motions("a"), motions("b"))
 def test_a_dropped_pair_never_conflicts_and_a_close_one_is_in_its_window(a, b):
     margin = a.radius + b.radius
@@ -97,7 +99,7 @@ def _samples(motion) -> Samples:
     return Samples(t, motion.s(t), zeros, zeros, xy[:, 0], xy[:, 1], zeros)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, suppress_health_check=_SLOW_OK)
 @given(motions("me"), st.lists(motions("other"), min_size=1, max_size=6))
 def test_check_object_is_the_same_with_and_without_the_broad_phase(me, others):
     others = [NominalMotion(o.path, o.radius, f"other{k}", 5.0, o.t_start, o.after_goal)
@@ -110,7 +112,7 @@ def test_check_object_is_the_same_with_and_without_the_broad_phase(me, others):
     assert fast[1] == brute[1]
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, suppress_health_check=_SLOW_OK)
 @given(routes(), st.lists(motions("obstacle"), min_size=1, max_size=5))
 def test_stg_is_the_same_with_and_without_the_broad_phase(path, obstacles):
     kwargs = {"t0": 0.0, "horizon": 30.0, "ds": 1.0}
