@@ -62,6 +62,7 @@ class _Tracer:
         self.angle_min = math.atan(self.slope_min)
         self.angle_max = math.atan(self.slope_max) if math.isfinite(self.slope_max) else math.pi / 2
         self.gx, self.gy = _descent(self.T)
+        self._values: dict[tuple[float, float], float] = {}
 
     def run(self) -> np.ndarray:
         x, y = 0.0, 0.0
@@ -163,6 +164,13 @@ class _Tracer:
 
     def _value(self, x, y):
         """Bilinear T over the corners inside the domain (inf when there are none)."""
+        # A step's end is the next step's start: its value is asked for again.
+        known = self._values.get((x, y))
+        if known is None:
+            known = self._values[(x, y)] = self._bilinear(x, y)
+        return known
+
+    def _bilinear(self, x, y):
         total = weights = 0.0
         for k, m, weight in self._corners(x, y):
             value = self.T[k, m]
