@@ -14,6 +14,7 @@ import statistics
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from htmlpage import parse_html, svg_of
 
@@ -31,7 +32,8 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scaling")
-    paths = run_study(SIZES, THREADS, SOLVERS, "random", REPEATS, out, progress=False)
+    paths = run_study(SIZES, THREADS, SOLVERS, "random", REPEATS, out, progress=False,
+                      fleet=(2, 3))
     with open(paths["runs"], newline="") as handle:
         runs = list(csv.DictReader(handle))
     with open(paths["summary"], newline="") as handle:
@@ -127,6 +129,27 @@ def test_page_has_plots_and_the_machine(study):
         assert machine.get(key)
     assert page.find("section", id="summary").find("table")
     assert page.find("section", id="time").find("table")
+
+
+def test_page_has_the_memory_floor_and_the_fleet_table(study):
+    paths, _, _, _ = study
+    floor = pd.read_csv(paths["floor"])
+    assert list(floor["threads"]) == list(THREADS)
+    # The floor is the triad's bytes at the measured time, and 24 bytes per relaxed cell.
+    assert np.allclose(floor["gb_per_s"], 24 * floor["elements"] / floor["median_s"] / 1e9)
+    assert np.allclose(floor["floor_ns_per_cell_sweep"], 24 / floor["gb_per_s"])
+    page = parse_html(paths["html"].read_text())
+    assert page.find("section", id="floor").find("table")
+    # The time plot's only dashed lines are the floor, one per relax thread count (and
+    # each one's legend sample).
+    svg = svg_of(page.find("section", id="time").find("img"))
+    dashed = [p for p in svg.find_all("path") if "stroke-dasharray" in (p.get("style") or "")]
+    assert len(dashed) == 2 * len(THREADS)
+    fleet = pd.read_csv(paths["fleet"])
+    assert list(zip(fleet["density"], fleet["robots"], strict=True)) == [
+        ("sparse", 2), ("sparse", 3), ("dense", 2), ("dense", 3)]
+    rows = page.find("section", id="fleet").find("table").find_all("tr")
+    assert len(rows) == 1 + len(fleet)
 
 
 def test_grids_are_fixed_and_the_source_is_free():

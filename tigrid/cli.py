@@ -144,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="timed solves per case (default: 3)")
     scale.add_argument("-o", "--output", metavar="DIR", default="reports/scaling",
                        help="directory for the CSVs and index.html (default: reports/scaling)")
+    scale.add_argument("--fleet", type=_int_list, default="8,16,32",
+                       help="robot counts of the fleet planning benchmark on the page "
+                            "(default: 8,16,32)")
+    scale.add_argument("--no-fleet", action="store_true", help="leave the fleet benchmark out")
     scale.set_defaults(func=_cmd_scale)
 
     _add_generate(sub)
@@ -525,7 +529,7 @@ def _cmd_scale(args: argparse.Namespace) -> int:
 
     try:
         paths = run_study(args.sizes, args.threads, args.solvers, args.grid, args.repeats,
-                          args.output)
+                          args.output, fleet=() if args.no_fleet else args.fleet)
     except ValueError as exc:
         raise ScenarioError(f"command line: {exc}") from None
     except RuntimeError as exc:  # a worker failed: its last lines of stderr say why
@@ -535,6 +539,11 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     print(summary.to_string(index=False, float_format="{:.4g}".format))
     print()
     print(pd.read_csv(paths["fit"]).to_string(index=False, float_format="{:.3g}".format))
+    print()
+    print(pd.read_csv(paths["floor"]).to_string(index=False, float_format="{:.3g}".format))
+    if "fleet" in paths:
+        print()
+        print(pd.read_csv(paths["fleet"]).to_string(index=False, float_format="{:.3g}".format))
     print()
     print(f"runs: {paths['runs']}\nsummary: {paths['summary']}\npage: {paths['html']}")
     return 0
@@ -551,7 +560,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     print(harness.load_line())
     bar = harness.Progress()
     try:
-        rows = bench.bench_eikonal(args.sizes, grids, args.threads, args.repeats, progress=bar)
+        floor = harness.memory_floor(args.threads)
+        print(harness.floor_line(floor))
+        rows = bench.bench_eikonal(args.sizes, grids, args.threads, args.repeats, progress=bar,
+                                   floor=floor)
     except ValueError as exc:
         raise ScenarioError(f"command line: {exc}") from None
     except RuntimeError as exc:  # a worker failed: its last lines of stderr say why

@@ -366,15 +366,24 @@ def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]], *,
     return to_data_uri(fig)
 
 
-def scaling_time_figure(summary, title: str) -> str:
-    """Median time against cells, log-log, one line per (solver, threads), min-max bars."""
+def scaling_time_figure(summary, title: str, floors=None) -> str:
+    """Median time against cells, log-log, one line per (solver, threads), min-max bars;
+    ``floors`` (columns cells, threads, floor_s): relax's memory floor, dashed."""
     fig = new_figure(7.0, 4.4)
     ax = fig.add_subplot(1, 1, 1)
-    for i, ((solver, threads), g) in enumerate(summary.groupby(["solver", "threads"])):
+    cases = list(summary.groupby(["solver", "threads"]))
+    for i, ((solver, threads), g) in enumerate(cases):
         g = g.sort_values("cells")
         err = np.vstack([g["median_s"] - g["min_s"], g["max_s"] - g["median_s"]])
         ax.errorbar(g["cells"], g["median_s"], yerr=err, marker="o", ms=4, capsize=2,
                     color=colour(i), label=f"{solver}, {threads} thread(s)")
+    if floors is not None:
+        relax = {threads: i for i, ((solver, threads), _) in enumerate(cases)
+                 if solver == "relax"}
+        for threads, g in floors.groupby("threads"):
+            g = g.sort_values("cells")
+            ax.plot(g["cells"], g["floor_s"], ls="--", lw=1.0, color=colour(relax.get(threads, 0)),
+                    label=f"memory floor, {threads} thread(s)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("cells")

@@ -6,7 +6,9 @@ The cases, the worker processes and the grids are the study harness's
 minimum of ``--repeats`` timed solves (on a shared machine the spread is wide), the first
 call apart (JIT compilation or a cache load, field allocation), and the ratios: skfmm's
 median over this solver's (``x_vs_skfmm``) and relax on 1 thread over relax on this many
-(``x_vs_1_thread``).
+(``x_vs_1_thread``). Relax's time per cell per sweep (``ns_per_cell_sweep``) is compared
+with the memory-bandwidth floor measured in the same run (``x_floor``; see
+:func:`tigrid.study.harness.memory_floor`).
 """
 
 from __future__ import annotations
@@ -17,26 +19,36 @@ from pathlib import Path
 import pandas as pd
 
 from tigrid.files import write_atomic
-from tigrid.study.harness import GRIDS, SOLVERS, plan_cases, run_cases
+from tigrid.study.harness import GRIDS, SOLVERS, memory_floor, plan_cases, run_cases
 
 DEFAULT_SIZES = (512, 1024, 2048)
 DEFAULT_THREADS = (1, 2)
 COLUMNS = ("grid", "N", "cells", "solver", "threads", "median_ms", "min_ms", "ns_per_cell",
-           "iterations", "first_call_ms", "x_vs_skfmm", "x_vs_1_thread", "repeats", "backend")
+           "iterations", "ns_per_cell_sweep", "x_floor", "first_call_ms", "x_vs_skfmm",
+           "x_vs_1_thread", "repeats", "backend")
 
 
 def bench_eikonal(sizes=DEFAULT_SIZES, grids=GRIDS, threads=DEFAULT_THREADS, repeats: int = 7,
-                  solvers=SOLVERS, progress=None) -> pd.DataFrame:
+                  solvers=SOLVERS, progress=None, floor: pd.DataFrame | None = None
+                  ) -> pd.DataFrame:
     """Run the benchmark; one row per (grid, N, solver, threads), columns :data:`COLUMNS`.
 
-    ``progress(done, total, label)`` as in :func:`tigrid.study.harness.run_cases`.
+    ``progress(done, total, label)`` as in :func:`tigrid.study.harness.run_cases`;
+    ``floor``: the memory floor (:func:`tigrid.study.harness.memory_floor`), measured
+    here at the same thread counts when not given.
     """
     runs = run_cases(plan_cases(grids, sizes, solvers, threads, repeats), progress)
-    return table(runs)
+    if floor is None and "relax" in solvers:
+        floor = memory_floor(threads)
+    return table(runs, floor)
 
 
-def table(runs: pd.DataFrame) -> pd.DataFrame:
-    """The benchmark's rows from the harness's timed solves."""
+def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The benchmark's rows from the harness's timed solves.
+
+    ``floor`` (:func:`tigrid.study.harness.memory_floor`): relax's ns per cell per sweep is
+    divided by the floor at its thread count (``x_floor``; 1 would be at the bandwidth).
+    """
     keys = ["grid", "size", "solver", "threads"]
     g = runs.groupby(keys, sort=False)
     out = g.agg(cells=("cells", "first"), median_s=("seconds", "median"),
@@ -55,6 +67,13 @@ def table(runs: pd.DataFrame) -> pd.DataFrame:
     out["median_ms"] = out["median_s"] * 1e3
     out["min_ms"] = out["min_s"] * 1e3
     out["ns_per_cell"] = out["median_s"] / out["cells"] * 1e9
+    relax = out["solver"] == "relax"
+    sweeps = out["iterations"].astype("Float64")
+    out["ns_per_cell_sweep"] = (out["ns_per_cell"] / sweeps).where(relax)
+    by_threads = {} if floor is None else dict(zip(floor["threads"],
+                                                  floor["floor_ns_per_cell_sweep"], strict=True))
+    ns_floor = pd.array([by_threads.get(k) for k in out["threads"]], "Float64")
+    out["x_floor"] = (out["ns_per_cell_sweep"] / ns_floor).where(relax)
     out["first_call_ms"] = out["first_call_s"] * 1e3
     return out.rename(columns={"size": "N"})[list(COLUMNS)]
 
@@ -63,7 +82,8 @@ def format_table(rows: pd.DataFrame) -> str:
     """Fixed-width text table of the benchmark rows."""
     head = {"grid": "grid", "N": "N", "solver": "solver", "threads": "threads",
             "median_ms": "median ms", "min_ms": "min ms", "ns_per_cell": "ns/cell",
-            "iterations": "iterations", "first_call_ms": "first call ms",
+            "iterations": "iterations", "ns_per_cell_sweep": "ns/cell/sweep",
+            "x_floor": "x floor", "first_call_ms": "first call ms",
             "x_vs_skfmm": "x skfmm", "x_vs_1_thread": "x 1 thread"}
 
     def cell(key, value):

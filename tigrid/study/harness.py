@@ -304,9 +304,86 @@ class Progress:
             sys.stderr.flush()
 
 
+# -- the memory-bandwidth floor ---------------------------------------------------------------
+
+# The triad's arrays: 2**23 float64 each (64 MiB), far beyond any cache.
+TRIAD_ELEMENTS = 1 << 23
+TRIAD_REPEATS = 7
+# What one relax update must move per cell at least: read T and the speed, write T (f64).
+RELAX_BYTES_PER_CELL = 24
+
+
+def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
+    """In this process: the STREAM triad ``a = b + 3 c`` as a Taichi kernel on the
+    configured threads; bytes per second counted as STREAM does (3 x 8 per element)."""
+    import taichi as ti
+
+    from tigrid import runtime
+
+    runtime.ensure_init()
+    n = TRIAD_ELEMENTS
+    a, b, c = (ti.field(ti.f64, shape=n) for _ in range(3))
+
+    @ti.kernel
+    def fill():
+        for i in range(n):
+            b[i] = 1.0
+            c[i] = 2.0
+
+    @ti.kernel
+    def triad():  # no arguments: this module's annotations are strings
+        for i in range(n):
+            a[i] = b[i] + 3.0 * c[i]
+
+    fill()
+    triad()  # compile and touch every page
+    ti.sync()
+    seconds = []
+    for _ in range(repeats):
+        clock = time.perf_counter()
+        triad()
+        ti.sync()
+        seconds.append(time.perf_counter() - clock)
+    median = float(np.median(seconds))
+    return {"threads": runtime.settings()["threads"], "elements": n, "median_s": median,
+            "gb_per_s": 3 * 8 * n / median / 1e9,
+            "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / median) * 1e9}
+
+
+def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
+    """:func:`triad_worker` at each thread count, each in a fresh process.
+
+    ``floor_ns_per_cell_sweep``: the time a relax sweep needs per cell at this bandwidth
+    (:data:`RELAX_BYTES_PER_CELL`), the floor its ns per cell per sweep is compared with.
+    """
+    rows = []
+    root = str(Path(__file__).resolve().parents[2])
+    for k in threads:
+        env = dict(os.environ, TIGRID_THREADS=str(k))
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        proc = subprocess.run([sys.executable, "-m", "tigrid.study.harness", "--triad"],
+                              env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            tail = " ".join(proc.stderr.strip().splitlines()[-3:])
+            raise RuntimeError(f"triad worker with {k} thread(s) failed: {tail}")
+        rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    return pd.DataFrame(rows)
+
+
+def floor_line(floor: pd.DataFrame) -> str:
+    """The memory floor in one line: bandwidth and ns per cell per sweep, by threads."""
+    parts = [f"{r.threads} thread(s) {r.gb_per_s:.1f} GB/s = "
+             f"{r.floor_ns_per_cell_sweep:.2f} ns/cell/sweep" for r in floor.itertuples()]
+    return (f"memory floor (STREAM triad, {TRIAD_ELEMENTS} float64, "
+            f"{RELAX_BYTES_PER_CELL} B per relaxed cell): " + "; ".join(parts))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m tigrid.study.harness --worker CASE_JSON``: the worker entry point."""
+    """``python -m tigrid.study.harness --worker CASE_JSON`` (or ``--triad``): the workers."""
     argv = sys.argv[1:] if argv is None else argv
+    if argv == ["--triad"]:
+        print(json.dumps(triad_worker()))
+        return 0
     if len(argv) != 2 or argv[0] != "--worker":
         print("usage: python -m tigrid.study.harness --worker CASE_JSON "
               "(use `tigrid bench` or `tigrid scale`)", file=sys.stderr)

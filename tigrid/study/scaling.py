@@ -5,8 +5,9 @@ The cases, the worker processes and the grids are the study harness's
 (:mod:`tigrid.study.harness`): relax at each thread count, the serial solvers once per size
 at one thread; each timed solve is one row of ``runs.csv``. This module writes
 ``runs.csv``, ``summary.csv`` (medians, spread, speed-ups, parallel efficiency),
-``fit.csv`` (the fitted exponent of time against cells) and ``index.html`` (log-log plots
-and the machine it ran on).
+``fit.csv`` (the fitted exponent of time against cells), ``floor.csv`` (the memory floor),
+``fleet.csv`` (the fleet planning benchmark) and ``index.html`` (log-log plots with the
+floor drawn, the fleet table and the machine it ran on).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from tigrid.study.harness import (
     SOLVERS,
     Progress,
     machine_info,
+    memory_floor,
     plan_cases,
     run_cases,
 )
@@ -34,15 +37,20 @@ __all__ = ["DEFAULT_SIZES", "DEFAULT_THREADS", "RUN_COLUMNS", "SOLVERS", "fit_ex
 
 DEFAULT_SIZES = (256, 512, 1024)
 DEFAULT_THREADS = (1, 2)
+DEFAULT_FLEET = (8, 16, 32)
 
 
 def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
               grid: str = "paper2", repeats: int = 3,
               out_dir: str | os.PathLike = "reports/scaling", *,
-              progress: bool = True) -> dict[str, Path]:
+              progress: bool = True, fleet: Sequence[int] = DEFAULT_FLEET) -> dict[str, Path]:
     """Time every case and write the CSVs and the HTML page.
 
-    Returns the paths written, keyed ``runs``, ``summary``, ``fit``, ``html``.
+    The memory floor (:func:`tigrid.study.harness.memory_floor`) is measured at the same
+    thread counts and drawn on the time plot; ``fleet``: robot counts of the lane-crossing
+    fleet benchmark (:mod:`tigrid.study.bench_plan`, sparse and dense) whose table the page
+    shows (empty: none). Returns the paths written, keyed ``runs``, ``summary``, ``fit``,
+    ``floor``, ``fleet`` (when run) and ``html``.
     """
     sizes, threads, solvers = [int(n) for n in sizes], [int(k) for k in threads], list(solvers)
     cases = plan_cases([grid], sizes, solvers, threads, int(repeats))
@@ -51,12 +59,18 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     started = time.perf_counter()
     runs = run_cases(cases, bar)
     bar.close()
+    floor = memory_floor(threads)
     summary = summarize(runs)
     fit = fit_exponents(runs)
+    fleet_table = _fleet_table(fleet) if fleet else None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"runs": out / "runs.csv", "summary": out / "summary.csv", "fit": out / "fit.csv",
-             "html": out / "index.html"}
+             "floor": out / "floor.csv", "html": out / "index.html"}
+    write_atomic(paths["floor"], floor.to_csv(index=False))
+    if fleet_table is not None:
+        paths["fleet"] = out / "fleet.csv"
+        write_atomic(paths["fleet"], fleet_table.to_csv(index=False))
     study = {"sizes": sizes, "threads": threads, "solvers": solvers, "grid": grid,
              "repeats": repeats, "seconds": round(time.perf_counter() - started, 1)}
     write_atomic(paths["runs"], runs.to_csv(index=False))
@@ -64,8 +78,35 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     write_atomic(paths["fit"], fit.to_csv(index=False))
     taichi = runs.loc[runs["solver"] != "skfmm", "backend"].astype(str)
     machine["Taichi backend"] = ", ".join(sorted(set(taichi))) or "-"
-    write_atomic(paths["html"], render_page(runs, summary, fit, machine, study))
+    write_atomic(paths["html"], render_page(runs, summary, fit, machine, study, floor,
+                                            fleet_table))
     return paths
+
+
+def _fleet_table(robots: Sequence[int]) -> pd.DataFrame:
+    """The fleet benchmark, sparse then dense, with each density's fitted exponent."""
+    from tigrid.study import bench_plan
+
+    tables = []
+    for density in ("sparse", "dense"):
+        table = bench_plan.bench_plan(robots, density)
+        table["exponent"] = bench_plan.exponent(table)
+        tables.append(table)
+    return pd.concat(tables, ignore_index=True)
+
+
+def floor_times(runs: pd.DataFrame, floor: pd.DataFrame) -> pd.DataFrame:
+    """Per relax (size, threads): the time its sweeps would take at the memory floor.
+
+    ``floor_s = cells x sweeps x floor_ns_per_cell_sweep``: the solve if every sweep only
+    streamed each cell's bytes once (sweeps: the median over the repeats).
+    """
+    relax = runs[runs["solver"] == "relax"]
+    g = relax.groupby(["size", "cells", "threads"], sort=True)["iterations"].median()
+    out = g.reset_index().rename(columns={"iterations": "sweeps"})
+    ns = dict(zip(floor["threads"], floor["floor_ns_per_cell_sweep"], strict=True))
+    out["floor_s"] = out["cells"] * out["sweeps"].astype(float) * out["threads"].map(ns) * 1e-9
+    return out
 
 
 def summarize(runs: pd.DataFrame) -> pd.DataFrame:
@@ -113,16 +154,22 @@ def fit_exponents(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def render_page(runs: pd.DataFrame, summary: pd.DataFrame, fit: pd.DataFrame,
-                machine: dict[str, str], study: dict) -> str:
-    """The study's HTML page (self-contained, like the report); ``study``: its parameters."""
+                machine: dict[str, str], study: dict, floor: pd.DataFrame | None = None,
+                fleet: pd.DataFrame | None = None) -> str:
+    """The study's HTML page (self-contained, like the report); ``study``: its parameters,
+    ``floor`` the memory floor, ``fleet`` the fleet benchmark's table (None: not run)."""
     from tigrid.report import environment, figures
 
     grid = ", ".join(sorted(set(runs["grid"])))
+    floors = floor_times(runs, floor) if floor is not None else None
     context = {
         "title": f"tigrid scaling study ({grid})",
         "machine": machine,
         "n_runs": len(runs),
-        "time_uri": figures.scaling_time_figure(summary, "time per solve against cells"),
+        "time_uri": figures.scaling_time_figure(summary, "time per solve against cells",
+                                                floors),
+        "floor": _table(floor) if floor is not None else None,
+        "fleet": _table(fleet) if fleet is not None else None,
         "speedup_fmm_uri": figures.scaling_speedup_figure(
             summary, "speedup_vs_fmm", "speed-up over serial fmm", "speed-up over fmm, 1 thread"),
         "speedup_threads_uri": figures.scaling_speedup_figure(
