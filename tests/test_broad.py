@@ -143,3 +143,14 @@ def test_plans_are_identical_with_and_without_the_broad_phase(scenarios_dir, sou
     assert fast == brute
     planned = [o for o in brute["objects"] if o["status"] == "planned"]
     assert planned, "the scenario must exercise the planner, not only the nominal check"
+
+
+@settings(max_examples=200, deadline=None)
+@given(motions("m"), st.floats(0, 100), st.floats(0, 100), st.floats(0, 50), st.floats(0, 50))
+def test_a_motion_is_in_a_box_only_within_its_box_times(motion, x, y, w, h):
+    box = np.array([x, y, x + w, y + h])
+    t_lo, t_hi = broad.box_times(motion, box)
+    t = np.linspace(motion.t_start - 5, motion.t_end + 5, 2001)
+    p = motion.position(t)
+    inside = np.all((p >= box[:2]) & (p <= box[2:]), axis=1)
+    assert np.all((t[inside] >= t_lo) & (t[inside] <= t_hi))

@@ -131,6 +131,36 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     return out
 
 
+def box_times(motion: Motion, box: np.ndarray) -> tuple[float, float]:
+    """A time interval outside which ``motion`` is never in ``box`` (may be infinite).
+
+    Exact for constant speed along one straight line (the segment clipped to the box,
+    widened by a rounding margin); ``(-inf, inf)`` for any other motion.
+    """
+    if not (isinstance(motion, NominalMotion) and len(motion.path.segments) == 1
+            and isinstance(motion.path.segments[0], Line)):
+        return -math.inf, math.inf
+    start, end, length = np.asarray(motion.path.start), np.asarray(motion.path.end), \
+        motion.path.length
+    slack = 1e-9 * (1.0 + float(np.abs(box).max()) + length)
+    lo, hi = box[:2] - slack, box[2:] + slack
+    u0, u1 = 0.0, length
+    for axis in (0, 1):
+        d = (end[axis] - start[axis]) / length
+        if abs(d) < 1e-12:
+            if not lo[axis] <= start[axis] <= hi[axis]:
+                return math.inf, -math.inf
+            continue
+        ua, ub = sorted(((lo[axis] - start[axis]) / d, (hi[axis] - start[axis]) / d))
+        u0, u1 = max(u0, ua - slack), min(u1, ub + slack)
+    if u0 > u1:
+        return math.inf, -math.inf
+    # Before it starts and after it arrives the motion rests at an end of the segment.
+    t_lo = -math.inf if u0 <= 0.0 else motion.t_start + u0 / motion.speed
+    t_hi = math.inf if u1 >= length else motion.t_start + u1 / motion.speed
+    return t_lo, t_hi
+
+
 def _common_times(a: Motion, others: Sequence[Motion]) -> np.ndarray:
     """:func:`common_time` of ``a`` with each of ``others``, shape (n, 2)."""
     start = np.array([b.t_start for b in others])

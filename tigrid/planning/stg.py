@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.check.broad import box_gap
+from tigrid.check.broad import box_gap, box_times
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
@@ -148,6 +148,10 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
         if broad_phase and box_gap(obs.path.box, box_i) >= threshold:
             continue
         present = _present_in_span(obs, t, dt)
+        if broad_phase:  # only the columns in which j can be within the grown box
+            t_lo, t_hi = box_times(obs, np.concatenate([box_i[:2] - threshold,
+                                                        box_i[2:] + threshold]))
+            present &= (t >= t_lo - dt) & (t <= t_hi + dt)
         cols = np.flatnonzero(present)
         if cols.size == 0:
             continue
