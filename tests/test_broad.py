@@ -80,7 +80,9 @@ def test_a_dropped_pair_never_conflicts_and_a_close_one_is_in_its_window(a, b):
         assert full.safe and full.clearance >= win.outside - 1e-9
         assert win.outside >= margin
     if full.clearance < margin:
-        assert not win.empty and win.lo <= full.t <= win.hi
+        # Sample times may round across an end of the overlap (a start time of 5e-324
+        # gives a first sample at 0.0): a nanosecond of slack.
+        assert not win.empty and win.lo - 1e-9 <= full.t <= win.hi + 1e-9
     if conflicts:
         assert not win.empty
         assert all(win.lo <= c.t_first and c.t_last <= win.hi for c in conflicts
