@@ -62,9 +62,13 @@ def near_pairs(scenario: Scenario) -> int:
 
 
 def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int = SEED,
-               progress: Callable[[str], None] | None = None) -> pd.DataFrame:
-    """One row per fleet size (columns :data:`COLUMNS`); times in seconds, medians."""
-    plan(fleet_scenario(min(robots), density, seed))  # warm-up: JIT, caches
+               progress: Callable[[str], None] | None = None,
+               profile: str | None = None) -> pd.DataFrame:
+    """One row per fleet size (columns :data:`COLUMNS`); times in seconds, medians.
+
+    ``profile``: the planner's profile kind ("optimal", "paper"; None: the default).
+    """
+    plan(fleet_scenario(min(robots), density, seed), profile=profile)  # warm-up: JIT, caches
     rows = []
     for n in robots:
         scenario = fleet_scenario(n, density, seed)
@@ -73,7 +77,7 @@ def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int 
             if progress:
                 progress(f"{density} fleet, {n} robots, run {k + 1}/{repeats}")
             clock = time.perf_counter()
-            result = plan(scenario).plan
+            result = plan(scenario, profile=profile).plan
             planned_s = time.perf_counter() - clock
             clock = time.perf_counter()
             violations = verify_plan(scenario, result)
