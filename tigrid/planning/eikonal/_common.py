@@ -38,10 +38,6 @@ class Problem:
     def shape(self) -> tuple[int, int]:
         return self.speed.shape
 
-    @property
-    def n_sources(self) -> int:
-        return int(self.seed_src.sum())
-
 
 def _check_speed(speed) -> np.ndarray:
     arr = np.asarray(speed)
