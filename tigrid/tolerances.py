@@ -25,7 +25,8 @@ SAME_TIME = 1e-9
 
 # A lattice step's slope is inside the velocity cone when within this of its edges
 # (normalised dt'/ds; the cone edges are ratios of speeds, computed in floating point);
-# a traced step whose unit direction has a smaller s component does not move along s.
+# a unit direction with a smaller component does not move along that axis (a traced step
+# along s, a straight motion along x or y).
 SLOPE = 1e-12
 
 # A speed reference that would stand still past its end goes on at this fraction of v_max
@@ -49,6 +50,26 @@ LIMIT_RTOL = 1e-9
 # constant acceleration) within this, relative to the path length or the speed: plan
 # files store decimals that other tools may have rounded.
 SAMPLE_RTOL = 1e-6
+
+# A route's bounding box is grown by this, relative to its coordinates and length, so that
+# the broad phase never drops a pair that rounding puts on the box's edge.
+BOX_RTOL = 1e-9
+
+# The optimal profile's bounds are tightened by this fraction of their scale, so that a QP
+# solution accurate to the solver's tolerance (~1e-8 relative) still meets the exact
+# bounds after its accelerations are re-integrated.
+QP_TIGHTEN_RTOL = 1e-6
+
+# The re-integrated optimal profile stays inside its corridor within this, relative to
+# the leg's length (the corridor's bounds are floats computed from cell edges).
+QP_BOUND_RTOL = 1e-9
+
+# Added to the QP's Hessian on the s variables to keep it positive definite (s is fixed
+# by the dynamics, so the optimum does not move measurably).
+QP_REGULARISATION = 1e-9
+
+# OSQP's absolute and relative stopping tolerances (Clarabel keeps its defaults).
+QP_SOLVER_EPS = 1e-9
 
 # Two plans are the same when samples, arrivals and speeds agree within this, relative
 # to their scale (the report's comparison of a plan file with a fresh plan).

@@ -27,6 +27,7 @@ import numpy as np
 
 from tigrid.model.geometry import Motion, NominalMotion
 from tigrid.model.scenario import AfterGoal, Line
+from tigrid.tolerances import BOX_RTOL, SLOPE
 
 # Coarse grid: the pairs move apart by at most (R_i + R_j + margin) between two samples.
 _MAX_COARSE = 20_000
@@ -142,12 +143,12 @@ def box_times(motion: Motion, box: np.ndarray) -> tuple[float, float]:
         return -math.inf, math.inf
     start, end, length = np.asarray(motion.path.start), np.asarray(motion.path.end), \
         motion.path.length
-    slack = 1e-9 * (1.0 + float(np.abs(box).max()) + length)
+    slack = BOX_RTOL * (1.0 + float(np.abs(box).max()) + length)
     lo, hi = box[:2] - slack, box[2:] + slack
     u0, u1 = 0.0, length
     for axis in (0, 1):
         d = (end[axis] - start[axis]) / length
-        if abs(d) < 1e-12:
+        if abs(d) < SLOPE:
             if not lo[axis] <= start[axis] <= hi[axis]:
                 return math.inf, -math.inf
             continue

@@ -33,8 +33,8 @@ feasible time nearest to it. ``earliest``: the earliest feasible arrival, found 
 steps from the closed-form free-path optimum and then bisection, smoothed by the same
 objective. Every solution is re-integrated from the fixed start with its accelerations
 clipped to ``a_max``, so the dynamics hold exactly; the bounds hold to the solver's
-accuracy plus the small tightening :data:`_TIGHTEN`, and the result is checked against
-every bound before it is returned.
+accuracy plus the small tightening ``tolerances.QP_TIGHTEN_RTOL``, and the result is
+checked against every bound before it is returned.
 
 Solver: Clarabel (interior point) by default: it solves these QPs to ~1e-8 and detects
 infeasibility reliably. OSQP (ADMM, ``solver="osqp"``) is supported with polishing.
@@ -51,10 +51,17 @@ import scipy.sparse as sp
 from tigrid.model.geometry import Route
 from tigrid.planning.corridor import Corridor
 from tigrid.planning.profile import Profile
+from tigrid.tolerances import (
+    COUNT,
+    QP_BOUND_RTOL,
+    QP_REGULARISATION,
+    QP_SOLVER_EPS,
+    QP_TIGHTEN_RTOL,
+    SAME_POINT,
+    SAME_TIME,
+    SAMPLE_RTOL,
+)
 
-# Bounds are tightened by this fraction of their scale, so that a solution accurate to the
-# solver's tolerance (~1e-8 relative) still meets the exact bounds after re-integration.
-_TIGHTEN = 1e-6
 # Earliest arrival: bisection stops when the bracket is this fraction of a control cycle.
 _BISECT_CYCLES = 0.01
 # Rounds of re-taking the lateral speed caps around the latest solution.
@@ -150,12 +157,12 @@ class LegQP:
         t_bad, t_good = lower, None
         while t_good is None:
             t_try = self._round(t_bad + step, on_cycle, up=True)
-            if t_try > t_max + 1e-9:
+            if t_try > t_max + SAME_TIME:
                 t_try = t_max
             best = self.solve(t_try)
             if best is not None:
                 t_good = t_try
-            elif t_try >= t_max - 1e-9:
+            elif t_try >= t_max - SAME_TIME:
                 raise Infeasible(self.last_failure)
             else:
                 t_bad, step = t_try, 2 * step
@@ -194,9 +201,9 @@ class LegQP:
         """The feasible arrival nearest to ``t_bad`` (infeasible) from ``t_good``
         (feasible, with solution ``best``), by bisection."""
         tol = (1.0 if on_cycle else _BISECT_CYCLES) * self.cycle
-        while abs(t_good - t_bad) > tol + 1e-9:
+        while abs(t_good - t_bad) > tol + SAME_TIME:
             mid = self._round(0.5 * (t_bad + t_good), on_cycle, up=False)
-            if abs(mid - t_bad) < 1e-9 or abs(mid - t_good) < 1e-9:
+            if abs(mid - t_bad) < SAME_TIME or abs(mid - t_good) < SAME_TIME:
                 break
             candidate = self.solve(mid)
             if candidate is None:
@@ -222,7 +229,7 @@ class LegQP:
         if not on_cycle:
             return t
         n = (t - self.start.t) / self.cycle
-        n = math.ceil(n - 1e-9) if up else round(n)
+        n = math.ceil(n - COUNT) if up else round(n)
         return self.start.t + max(n, 1) * self.cycle
 
     # -- one QP --------------------------------------------------------------------------
@@ -250,7 +257,7 @@ class LegQP:
 
     def _intervals(self, t_arr: float) -> np.ndarray:
         span = t_arr - self.start.t
-        n = max(1, math.ceil(span / self.cycle - 1e-9))
+        n = max(1, math.ceil(span / self.cycle - COUNT))
         last = span - (n - 1) * self.cycle
         if n > 1 and last < _SHORTEST_LAST * self.cycle:
             n -= 1
@@ -294,7 +301,7 @@ class _Problem:
         self.failure = ""
         # Sample offsets in each interval (knot k's own sample first); the arrival knot
         # is the last sample.
-        per = [np.arange(0.0, hk - 1e-9, qp.sample_dt) for hk in h]
+        per = [np.arange(0.0, hk - SAME_TIME, qp.sample_dt) for hk in h]
         self.sample_k = np.concatenate([np.full(p.size, k) for k, p in enumerate(per)]
                                        + [[self.n - 1]]).astype(int)
         self.sample_tau = np.concatenate(per + [[h[-1]]])
@@ -396,16 +403,16 @@ class _Problem:
         bump = j_bound * qp.sample_dt**2 / 8
         v_rows = self._rows(self.sample_k, self.sample_tau, "v")
         v_top = np.minimum(b.v_max, self.caps)
-        v_shrink = bump + _TIGHTEN * b.v_max
+        v_shrink = bump + QP_TIGHTEN_RTOL * b.v_max
         add(v_rows, b.v_min + v_shrink if b.v_min > 0 else 0.0, v_top - v_shrink,
             [("speed", i) for i in range(v_rows.shape[0])])
-        a_max = b.a_max * (1 - _TIGHTEN)
+        a_max = b.a_max * (1 - QP_TIGHTEN_RTOL)
         add(eye[2 * m:], -a_max, a_max, [("accel", i) for i in range(m)])
         if b.j_max is not None:
             jerk = sp.csr_matrix((np.concatenate([1 / h, -1 / h]),
                                   (np.tile(k, 2), np.concatenate([2 * m + k + 1, 2 * m + k]))),
                                  shape=(n, 3 * m))
-            j_max = b.j_max * (1 - _TIGHTEN)
+            j_max = b.j_max * (1 - QP_TIGHTEN_RTOL)
             add(jerk, -j_max, j_max, [("jerk", i) for i in range(n)])
         times, c_lo, c_hi, columns = qp.corridor.bounds(self.t[-1])
         times, c_lo, c_hi, columns = times[:-1], c_lo[:-1], c_hi[:-1], columns[:-1]
@@ -419,7 +426,7 @@ class _Problem:
             return None
         if times.size:
             ck = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, n - 1)
-            shrink = _TIGHTEN * max(qp.s_end, 1.0)
+            shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
             add(self._rows(ck, times - self.t[ck], "s"), c_lo + shrink, c_hi - shrink,
                 [("corridor", int(c), float(tc)) for c, tc in zip(columns, times, strict=True)])
         A = sp.vstack(rows, format="csc")
@@ -448,7 +455,7 @@ class _Problem:
         q = np.concatenate([np.zeros(m), -2 * ws * w * qp.v_nominal, np.zeros(m)])
         # A tiny pull on s keeps P positive definite in every direction (s is fixed by the
         # dynamics anyway); it does not change the optimum measurably.
-        P = P + sp.diags(np.concatenate([np.full(m, 1e-9), np.zeros(2 * m)]))
+        P = P + sp.diags(np.concatenate([np.full(m, QP_REGULARISATION), np.zeros(2 * m)]))
         return sp.csc_matrix(sp.triu(P)), q
 
     # -- results -------------------------------------------------------------------------
@@ -477,8 +484,8 @@ class _Problem:
         v = profile.v[k] + tau * (profile.a[k] + 0.5 * profile.jerk[k] * tau)
         s = self._sample_s(profile)
         ok = (np.all(v <= np.minimum(b.v_max, self.caps)) and np.all(v >= b.v_min)
-              and abs(profile.s[-1] - qp.s_end) <= 1e-6 * max(qp.s_end, 1.0)
-              and np.all(np.diff(s) >= -1e-9))
+              and abs(profile.s[-1] - qp.s_end) <= SAMPLE_RTOL * max(qp.s_end, 1.0)
+              and np.all(np.diff(s) >= -SAME_POINT))
         if b.j_max is not None:
             ok = ok and np.all(np.abs(profile.jerk) <= b.j_max)
         times, c_lo, c_hi, _ = qp.corridor.bounds(self.t[-1])
@@ -486,7 +493,7 @@ class _Problem:
         tt = times - self.t[kk]
         sc = profile.s[kk] + tt * (profile.v[kk] + tt * (0.5 * profile.a[kk]
                                                          + tt * profile.jerk[kk] / 6))
-        tol = 1e-9 * max(qp.s_end, 1.0)
+        tol = QP_BOUND_RTOL * max(qp.s_end, 1.0)
         ok = ok and np.all(sc >= c_lo - tol) and np.all(sc <= c_hi + tol)
         if not ok:
             self.failure = "the solver's answer misses a bound after re-integration"
@@ -560,7 +567,8 @@ def _solve_osqp(P, q, A, low, high):
 
     problem = osqp.OSQP()
     problem.setup(P=sp.csc_matrix(P), q=q, A=sp.csc_matrix(A), l=low, u=high, verbose=False,
-                  polishing=True, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000)
+                  polishing=True, eps_abs=QP_SOLVER_EPS, eps_rel=QP_SOLVER_EPS,
+                  max_iter=200_000)
     result = problem.solve(raise_error=False)
     status = str(result.info.status).lower()
     if "solved" in status and "inaccurate" not in status and "un" not in status:

@@ -105,7 +105,7 @@ def floor_times(runs: pd.DataFrame, floor: pd.DataFrame) -> pd.DataFrame:
     g = relax.groupby(["size", "cells", "threads"], sort=True)["iterations"].median()
     out = g.reset_index().rename(columns={"iterations": "sweeps"})
     ns = dict(zip(floor["threads"], floor["floor_ns_per_cell_sweep"], strict=True))
-    out["floor_s"] = out["cells"] * out["sweeps"].astype(float) * out["threads"].map(ns) * 1e-9
+    out["floor_s"] = out["cells"] * out["sweeps"].astype(float) * out["threads"].map(ns) / 1e9
     return out
 
 
