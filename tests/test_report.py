@@ -289,3 +289,17 @@ def test_report_bad_plan_file_is_one_line_exit_2(edit, planned, tmp_path, scenar
     assert err.startswith("tigrid: error:") and "\n" not in err
     assert not out.exists()
 
+
+
+def test_report_states_the_profile_and_draws_corridor_and_jerk(paper_report):
+    # The optimal profile (default): the page says so, every leg's STG has the corridor
+    # the QP moved in, and the motion figure has a jerk panel.
+    scenario, result, page = paper_report
+    assert page.find(id="profile").text() == "optimal"
+    for spec in scenario.controllable():
+        section = page.find("section", id=f"object-{spec.name}")
+        if result.legs[spec.name]:
+            for img in _stg_images(section):
+                assert "stg-corridor" in ids_in(svg_of(img))
+            motion = svg_of(section.find("img", alt=f"{spec.name}: velocity and acceleration"))
+            assert "motion-j" in ids_in(motion)

@@ -198,7 +198,33 @@ def build_parser() -> argparse.ArgumentParser:
                         help="directory for the scenarios and the batch's results "
                              "(default: reports/bench-batch)")
     engine.set_defaults(func=_cmd_bench_batch)
+    quality = stages.add_parser(
+        "quality", help="speed-profile quality of both profiles against an independent "
+                        "reference (random scenarios)")
+    quality.add_argument("--count", type=_positive_int, default=50,
+                         help="scenarios of the random family (default: 50)")
+    quality.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    _add_runtime_options(quality)
+    quality.add_argument("--csv", metavar="FILE", help="also write the per-robot table as CSV")
+    quality.set_defaults(func=_cmd_bench_quality)
     return parser
+
+
+def _cmd_bench_quality(args: argparse.Namespace) -> int:
+    from tigrid.study import harness, quality
+
+    _configure_runtime(args.arch, args.threads)
+    if args.csv:
+        check_writable(args.csv)
+    print(harness.load_line())
+    table = quality.bench_quality(
+        args.count, args.seed, progress=lambda text: print(f"  {text}", file=sys.stderr))
+    print(quality.summary(table).to_string(index=False))
+    print(harness.load_line("end"))
+    if args.csv:
+        write_atomic(args.csv, table.to_csv(index=False))
+        print(f"csv: {args.csv}")
+    return 0
 
 
 def _cmd_bench_plan(args: argparse.Namespace) -> int:

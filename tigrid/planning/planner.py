@@ -31,8 +31,8 @@ from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
 from tigrid.model.settings import ProfileKind, Settings
 from tigrid.planning import eikonal, reach
-from tigrid.planning.corridor import corridor
-from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights
+from tigrid.planning.corridor import Corridor, corridor
+from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
 from tigrid.planning.stg import STG, build_stg, object_grid
 from tigrid.planning.trace import trace
@@ -45,9 +45,12 @@ STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "t
 # (fast marching square: the front slows down near them) and track it more tightly.
 _ATTEMPTS = ((1, 0, 1), (1, 0, 4), (1, 4, 2), (1, 4, 8), (1, 10, 4), (2, 8, 4), (2, 16, 8))
 # The optimal profile needs no preview; its attempts are the homotopy the objective picks,
-# the other one (the front from the other end of the reachable goal cells), then fronts
-# that keep away from the regions and finer grids: (ds divisor, slow-down cells, goal cell).
-_OPTIMAL_ATTEMPTS = ((1, 0, "objective"), (1, 0, "other"), (1, 4, "objective"),
+# the other one (the front from the other end of the reachable goal cells), the one of the
+# goal cell nearest the free-path optimum's arrival (the lattice cannot express every
+# speed, so its earliest cell can pass obstacles on a side no a_max-limited motion can),
+# then fronts that keep away from the regions and finer grids: (ds divisor, slow-down
+# cells, goal cell).
+_OPTIMAL_ATTEMPTS = ((1, 0, "objective"), (1, 0, "other"), (1, 0, "free"), (1, 4, "objective"),
                      (1, 10, "objective"), (2, 0, "objective"), (2, 0, "other"),
                      (2, 16, "objective"))
 
@@ -73,6 +76,9 @@ class Leg:
         The front's speed the solver was given: 0 outside the domain, at most 1 inside.
     grid : LegGrid
         What the plan file records of the leg's grid.
+    corridor : Corridor or None
+        The free runs around the traced path that the optimal profile moved in (None for
+        the paper's profile).
     """
 
     stg: STG
@@ -82,6 +88,7 @@ class Leg:
     solver: str
     speed: np.ndarray
     grid: LegGrid
+    corridor: Corridor | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,6 +180,25 @@ def _coast(start: Start, s_end: float) -> Profile:
                    s_end, np.zeros(1))
 
 
+def _free_optimal_path(stg: STG, start: Start, s_end: float, v_max: float,
+                       a_max: float) -> np.ndarray | None:
+    """The free-path time-optimal motion from ``start`` (full acceleration to ``v_max``,
+    then cruise) as a speed path ``(s, t)``, or None when it touches a forbidden cell."""
+    t_ramp = max(v_max - start.v, 0.0) / a_max
+    tau = np.arange(0.0, stg.t[-1] - start.t, 0.25 * stg.dt)
+    ramp = np.minimum(tau, t_ramp)
+    s = start.s + start.v * ramp + 0.5 * a_max * ramp**2 + v_max * (tau - ramp)
+    inside = s < s_end
+    if inside.all():
+        return None
+    last = int(np.argmax(~inside))
+    s, tau = np.append(s[:last], s_end), np.append(tau[:last], tau[last])
+    k, m = stg.index(s, start.t + tau)
+    if stg.forbidden[k, m].any():
+        return None
+    return np.column_stack([s, start.t + tau])
+
+
 def _motion_of(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan | None) -> Motion:
     return object_motion(obj, result.samples if result else None, scenario.planning.after_goal)
 
@@ -244,7 +270,10 @@ class _ObjectPlanner:
                 t_a, s_a, v_a = (float(profiles[-1].t[-1]), float(profiles[-1].s[-1]),
                                  float(profiles[-1].v[-1]))
                 continue
-            leg = self._leg(s_a, s_end, t_a, desired, ds, slowdown_cells, goal)
+            aim = desired
+            if goal == "free":
+                aim = t_a + free_path_time(s_end - s_a, v_a, self.obj.v_max, self.obj.a_max)
+            leg = self._leg(s_a, s_end, t_a, aim, ds, slowdown_cells, goal)
             clock = time.perf_counter()
             if preview is None:
                 profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
@@ -271,7 +300,7 @@ class _ObjectPlanner:
             return _coast(start, s_end)
         bounds = Bounds(obj.v_min, obj.v_max, obj.a_max, obj.j_max, obj.a_lat_max)
         weights = Weights(settings.weight_speed, settings.weight_accel, settings.weight_jerk)
-        qp = LegQP(corridor(leg.stg, leg.speed_path), self.path, start, s_end, bounds,
+        qp = LegQP(leg.corridor, self.path, start, s_end, bounds,
                    weights, obj.speed, settings.control_cycle, settings.sample_dt,
                    guess=(leg.speed_path[:, 1], leg.speed_path[:, 0]))
         t_min = start.t
@@ -282,12 +311,27 @@ class _ObjectPlanner:
                 t_min = max(t_min, float(leg.stg.t[blocked[-1]] + 0.5 * leg.stg.dt))
         t_max = float(leg.stg.t[-1])
         try:
-            if settings.objective is Objective.EARLIEST:
-                return qp.earliest(t_min, t_max, on_cycle=not final)
-            return qp.on_time(desired, t_min, t_max, on_cycle=not final)
+            if settings.objective is not Objective.EARLIEST:
+                return qp.on_time(desired, t_min, t_max, on_cycle=not final)
+            best = qp.earliest(t_min, t_max, on_cycle=not final)
         except Infeasible as exc:
             raise _Blocked(f"no jerk-limited motion in the corridor of the front: {exc}") \
                 from None
+        # The lattice's slopes (c <= 4 cells along s) cannot express every speed up to
+        # v_max, so the front may miss the homotopy of the free-path optimum (full
+        # acceleration, then v_max) when that motion is collision-free: try its corridor.
+        direct = _free_optimal_path(leg.stg, start, s_end, obj.v_max, obj.a_max)
+        if direct is not None:
+            other = LegQP(corridor(leg.stg, direct), self.path, start, s_end, bounds,
+                          weights, obj.speed, settings.control_cycle, settings.sample_dt,
+                          guess=(direct[:, 1], direct[:, 0]))
+            try:
+                faster = other.earliest(t_min, min(t_max, best.arrival), on_cycle=not final)
+            except Infeasible:
+                return best
+            if faster.arrival < best.arrival:
+                return faster
+        return best
 
     def _leg(self, s_a: float, s_b: float, t_a: float, desired: float, ds: float,
              slowdown_cells: float, goal: str = "objective") -> Leg:
@@ -338,13 +382,16 @@ class _ObjectPlanner:
                        dt=stg.dt, horizon=float(stg.t[-1] - stg.t[0]), n_s=stg.shape[0],
                        n_t=stg.shape[1], solver=self.settings.solver,
                        slowdown_cells=float(slowdown_cells))
-        return Leg(stg, T, speed_path, source, self.settings.solver.value, speed, grid)
+        runs = (corridor(stg, speed_path) if self.settings.profile is ProfileKind.OPTIMAL
+                else None)
+        return Leg(stg, T, speed_path, source, self.settings.solver.value, speed, grid, runs)
 
     def _goal_cell(self, stg: STG, reachable: np.ndarray, desired: float, s_b: float,
                    goal: str = "objective") -> int:
         """The goal-line cell the front starts from: the reachable one nearest the desired
         arrival (on_time) or the earliest reachable one (earliest); ``goal="other"``
-        swaps the two (another homotopy when the first one's corridor is infeasible)."""
+        swaps the two, ``goal="free"`` takes the one nearest ``desired`` (other homotopies
+        when the first one's corridor is infeasible)."""
         if self.settings.after_goal is AfterGoal.STAY and s_b >= self.path.length:
             # The object stays at its goal: it may arrive only where the goal stays free.
             later = np.logical_or.accumulate(stg.forbidden[-1][::-1])[::-1]
@@ -354,7 +401,10 @@ class _ObjectPlanner:
                                                     "the goal, where the object stays,"))
             reachable = reachable & ~later
         cells = np.flatnonzero(reachable)
-        if (self.settings.objective is Objective.EARLIEST) == (goal == "objective"):
+        earliest = self.settings.objective is Objective.EARLIEST
+        if goal != "objective":
+            earliest = goal == "other" and not earliest
+        if earliest:
             # Not the whole goal line: the distance to it is not the arrival time, and the
             # trace would pass an obstacle on the nearer side instead of the earlier one.
             return int(cells[0])

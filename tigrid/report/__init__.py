@@ -119,7 +119,8 @@ def collect(result: Run) -> dict[str, Any]:
         section.motion_uri = figures.motion_figure(
             shown.samples, spec.speed, spec.v_min, spec.v_max, spec.a_max,
             reference=ref_obj.samples if (ref_obj is not None and changed) else None,
-            colour=colours[spec.name], units=units, subtask_ends=ends)
+            colour=colours[spec.name], units=units, subtask_ends=ends, j_max=spec.j_max,
+            profile=plan.settings.profile.value if plan.settings is not None else None)
         near = result.closest.get(spec.name)
         section.clearance_uri = figures.clearance_figure(
             _clearance_curves(scenario, spec, motions, colours), units=units,
@@ -224,13 +225,13 @@ def _stg_views(result: Run, spec, shown, ref_obj, colour: str) -> list[figures.S
     if infeasible:
         label = "nominal motion, kept (infeasible" + (
             "; collides)" if spec.name in _collisions(result) else ")")
-    entries = [(leg.stg, leg.T, leg.speed_path, leg.solver)
+    entries = [(leg.stg, leg.T, leg.speed_path, leg.solver, leg.corridor)
                for leg in result.legs.get(spec.name, ())]
     if not entries:
         # Unchanged and infeasible objects keep no legs: draw their whole-path STG.
-        entries = [(result.whole_path[spec.name], None, None, None)]
+        entries = [(result.whole_path[spec.name], None, None, None, None)]
     views = []
-    for n, (stg, T, traced, solver) in enumerate(entries):
+    for n, (stg, T, traced, solver, runs) in enumerate(entries):
         s_lo, s_hi = float(stg.s[0]), float(stg.s[-1])
         inside = [(t, s) for t, s in ends if s_lo < s <= s_hi + stg.ds / 2]
         goal = inside[-1] if inside else (shown.desired_arrival, s_hi)
@@ -249,7 +250,8 @@ def _stg_views(result: Run, spec, shown, ref_obj, colour: str) -> list[figures.S
             units=result.scenario.units, subtask_ends=tuple(inside[:-1]), colour=colour,
             reason=reason, blocking=_named_in(reason, stg.obstacle_names),
             reference=reference if (ref_obj is not None) else None,
-            planned_label=label, planned_is_nominal=infeasible))
+            planned_label=label, planned_is_nominal=infeasible,
+            corridor=None if runs is None else (runs.t, runs.lo, runs.hi)))
     return views
 
 

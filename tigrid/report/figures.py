@@ -164,6 +164,7 @@ class StgView:
     colour: str = "tab:blue"
     planned_label: str = "planned speed path"
     planned_is_nominal: bool = False
+    corridor: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, AxesMap]:
@@ -241,6 +242,14 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
     ax.plot([t0], [s0], marker="o", ms=6, color="k", ls="none", label="start",
             clip_on=False, zorder=6)
 
+    if view.corridor is not None:
+        ct, lo, hi = view.corridor
+        lo = np.clip(lo, extent[2], extent[3])
+        hi = np.clip(hi, extent[2], extent[3])
+        ok = lo <= hi
+        ax.fill_between(ct, np.where(ok, lo, np.nan), np.where(ok, hi, np.nan), step="mid",
+                        color=view.colour, alpha=0.12, lw=0, gid="stg-corridor",
+                        label="corridor (free run around the traced path)")
     if view.traced is not None and len(view.traced):
         tr = np.asarray(view.traced, float)
         ax.plot(tr[:, 1], tr[:, 0], color="0.25", lw=1.0, ls="--",
@@ -276,11 +285,15 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
 def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float | None,
                   a_max: float | None, reference: Samples | None = None, *,
                   colour: str = "tab:blue", units: Units,
-                  subtask_ends: tuple[float, ...] = ()) -> str:
-    """Speed and acceleration over time against the nominal speed and the limits;
-    ``subtask_ends``: the times the object reached each subtask's end."""
-    fig = new_figure(_WIDTH, 5.0)
-    ax_v, ax_a = fig.subplots(2, 1, sharex=True)
+                  subtask_ends: tuple[float, ...] = (), j_max: float | None = None,
+                  profile: str | None = None) -> str:
+    """Speed, acceleration and (for samples with jerk) jerk over time against the nominal
+    speed and the limits; ``subtask_ends``: the times the object reached each subtask's
+    end; ``profile``: the profile that made the samples, for the title."""
+    jerk = samples.j is not None
+    fig = new_figure(_WIDTH, 6.6 if jerk else 5.0)
+    axes = fig.subplots(3 if jerk else 2, 1, sharex=True)
+    ax_v, ax_a = axes[0], axes[1]
     t = np.asarray(samples.t, float)
     ax_v.plot(t, samples.v, color=colour, lw=1.8, label="planned v", gid="motion-v")
     if reference is not None:
@@ -292,9 +305,22 @@ def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float
         ax_v.axhline(v_max, **_V_MAX_STYLE, label=f"v_max = {v_max:g}", gid="motion-v_max")
     if v_min is not None:
         ax_v.axhline(v_min, **_V_MIN_STYLE, label=f"v_min = {v_min:g}", gid="motion-v_min")
-    if len(t):
+    if len(t) and jerk:
+        # Constant jerk between samples: the acceleration is linear there.
+        ax_a.plot(t, samples.a, color=colour, lw=1.4, label="planned a", gid="motion-a")
+    elif len(t):
         ax_a.step(t, samples.a, where="post", color=colour, lw=1.4, label="planned a",
                   gid="motion-a")
+    if jerk:
+        ax_j = axes[2]
+        ax_j.step(t, samples.j, where="post", color=colour, lw=1.2, label="planned jerk",
+                  gid="motion-j")
+        if j_max is not None:
+            ax_j.axhline(j_max, color="tab:red", ls="--", lw=0.9,
+                         label=f"±j_max = ±{j_max:g}", gid="motion-j_max")
+            ax_j.axhline(-j_max, color="tab:red", ls="--", lw=0.9)
+        ax_j.axhline(0.0, color="0.6", lw=0.5)
+        ax_j.set_ylabel(f"jerk [{units.length}/s³]")
     if a_max is not None:
         ax_a.axhline(a_max, color="tab:red", ls="--", lw=0.9, label=f"±a_max = ±{a_max:g}",
                      gid="motion-a_max")
@@ -303,19 +329,20 @@ def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float
     # The last subtask's end is the arrival; the others are marked where they were reached.
     for n, te in enumerate(subtask_ends):
         last = n == len(subtask_ends) - 1
-        for ax in (ax_v, ax_a):
+        for ax in axes:
             style = {"color": "k", "ls": "-", "lw": 0.6} if last else _SUBTASK_STYLE
-            label = "_" if ax is ax_a else ("arrival" if last else
+            label = "_" if ax is not ax_v else ("arrival" if last else
                                             "subtask end reached" if n == 0 else "_")
             ax.axvline(te, **style, gid=f"motion-subtask-end-{n}", label=label)
     ax_v.set_ylabel(f"v [{units.speed}]")
     ax_a.set_ylabel(f"a [{units.acceleration}]")
-    ax_a.set_xlabel("t [s]")
-    for ax in (ax_v, ax_a):
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes:
         _tidy(ax)
         _legend(ax, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                 borderaxespad=0.0)
-    ax_v.set_title("velocity and acceleration")
+    title = "velocity, acceleration and jerk" if jerk else "velocity and acceleration"
+    ax_v.set_title(title + (f" ({profile} profile)" if profile else ""))
     fig.tight_layout()
     return to_data_uri(fig)
 

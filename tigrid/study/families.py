@@ -28,6 +28,18 @@ crossing
     nominally does, give or take a time uniform in [-1.5, 1.5] s; it starts at t = 0 and
     moves on 60 past the crossing point. The small batch studies' family (``tigrid
     batch --generate crossing``): a plan takes a fraction of a second.
+random
+    The speed-profile quality family (``tigrid bench quality``). 1-3 robots (uniform),
+    each on a path of 1-3 segments from a start in a 200 x 200 square (robot k shifted by
+    250 k along x so that robots start apart): each segment a line of length uniform in
+    [30, 120] in a uniform direction or an arc of radius uniform in [20, 60] and sweep
+    uniform in [30, 180] degrees either way; radius uniform in [2, 6], speed uniform in
+    [5, 12], v_max = speed x uniform [1.2, 3], v_min 0, a_max uniform in [2, 10], start
+    time 0. 1-4 obstacles (uniform), each aimed at a nominal collision: at a point of a
+    uniformly chosen robot's path at s = L x uniform [0.3, 0.9], when that robot nominally
+    passes it, give or take uniform [-1.5, 1.5] s, from a uniform direction, with radius
+    uniform in [2, 6] and speed uniform in [4, 16], coming from 40-100 before that point
+    and going on 40-100 past it.
 """
 
 from __future__ import annotations
@@ -156,6 +168,88 @@ def crossing(seed: int, obstacles: int = 2) -> dict:
             "object": objects}
 
 
+def random(seed: int) -> dict:
+    """A random quality-benchmark scenario (see the module docstring).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds everything: robot count, paths and limits, obstacle count and aims.
+    """
+    rng = np.random.default_rng(seed)
+    robots, routes = [], []
+    for k in range(int(rng.integers(1, 4))):
+        speed = round(float(rng.uniform(5.0, 12.0)), 3)
+        start = [round(float(rng.uniform(0.0, 200.0)) + 250.0 * k, 3),
+                 round(float(rng.uniform(0.0, 200.0)), 3)]
+        path, points = _random_path(rng, tuple(start))
+        robots.append({"name": f"robot{k + 1}", "controllable": True, "priority": k + 1,
+                       "radius": round(float(rng.uniform(2.0, 6.0)), 3), "speed": speed,
+                       "v_max": round(speed * float(rng.uniform(1.2, 3.0)), 3),
+                       "v_min": 0.0, "a_max": round(float(rng.uniform(2.0, 10.0)), 3),
+                       "start": start, "path": path})
+        routes.append(points)
+    obstacles = []
+    for j in range(int(rng.integers(1, 5))):
+        k = int(rng.integers(len(robots)))
+        points = routes[k]
+        s_hit = float(rng.uniform(0.3, 0.9) * points[-1][0])
+        hit = _point_at(points, s_hit)
+        t_hit = s_hit / robots[k]["speed"] + float(rng.uniform(-1.5, 1.5))
+        angle = float(rng.uniform(0.0, 2.0 * math.pi))
+        speed = round(float(rng.uniform(4.0, 16.0)), 3)
+        before, after = float(rng.uniform(40.0, 100.0)), float(rng.uniform(40.0, 100.0))
+        dx, dy = math.cos(angle), math.sin(angle)
+        obstacles.append({
+            "name": f"obstacle{j + 1}", "radius": round(float(rng.uniform(2.0, 6.0)), 3),
+            "speed": speed, "start_time": round(float(t_hit - before / speed), 3),
+            "start": [round(hit[0] - dx * before, 3), round(hit[1] - dy * before, 3)],
+            "path": [{"line": [round(hit[0] + dx * after, 3), round(hit[1] + dy * after, 3)]}]})
+    return {"name": f"random-seed{seed}",
+            "description": f"{len(robots)} robot(s), {len(obstacles)} obstacle(s) aimed at "
+                           f"nominal collisions (tigrid generate random, seed {seed})",
+            "object": robots + obstacles}
+
+
+def _random_path(rng: np.random.Generator, start: tuple[float, float]):
+    """1-3 random segments from ``start``: the path tables and a polyline of
+    ``(s, x, y)`` points (arcs every 2 degrees) to aim obstacles at."""
+    path, point, s = [], start, 0.0
+    points = [(0.0, *start)]
+    for _ in range(int(rng.integers(1, 4))):
+        if rng.random() < 0.5:
+            angle = float(rng.uniform(0.0, 2.0 * math.pi))
+            length = float(rng.uniform(30.0, 120.0))
+            end = (round(point[0] + length * math.cos(angle), 3),
+                   round(point[1] + length * math.sin(angle), 3))
+            path.append({"line": list(end)})
+            s += math.dist(point, end)
+            points.append((s, *end))
+            point = end
+        else:
+            angle = float(rng.uniform(0.0, 2.0 * math.pi))
+            radius = float(rng.uniform(20.0, 60.0))
+            centre = (round(point[0] + radius * math.cos(angle), 3),
+                      round(point[1] + radius * math.sin(angle), 3))
+            sweep = round(float(rng.choice([-1.0, 1.0]) * rng.uniform(30.0, 180.0)), 3)
+            path.append({"arc": list(centre), "sweep": sweep})
+            r = math.dist(point, centre)
+            a0 = math.atan2(point[1] - centre[1], point[0] - centre[0])
+            for step in np.linspace(0.0, 1.0, max(2, int(abs(sweep) / 2)) + 1)[1:]:
+                a = a0 + math.radians(sweep) * step
+                points.append((s + r * math.radians(abs(sweep)) * step,
+                               centre[0] + r * math.cos(a), centre[1] + r * math.sin(a)))
+            s = points[-1][0]
+            point = points[-1][1:]
+    return path, points
+
+
+def _point_at(points, s: float) -> tuple[float, float]:
+    s_all = np.array([p[0] for p in points])
+    return (float(np.interp(s, s_all, [p[1] for p in points])),
+            float(np.interp(s, s_all, [p[2] for p in points])))
+
+
 FAMILIES: dict[str, Family] = {
     "crossing": Family(
         "crossing", "a robot on a line, obstacles crossing it near its nominal times",
@@ -168,6 +262,9 @@ FAMILIES: dict[str, Family] = {
          Option("density", str, "sparse", "dense: every obstacle crosses every lane; "
                 "sparse (default): one or two lanes each", DENSITIES)),
         fleet),
+    "random": Family(
+        "random", "1-3 robots on lines, arcs and composite paths, 1-4 obstacles aimed at "
+        "nominal collisions (the quality benchmark's family)", (), random),
 }
 
 
