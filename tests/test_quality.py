@@ -5,9 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from tigrid.check.verify import verify_plan
 from tigrid.model.geometry import desired_arrival, path_of
-from tigrid.model.plan import Status
 from tigrid.model.scenario import parse_scenario
 from tigrid.planning.planner import plan
 from tigrid.study import quality, reference
