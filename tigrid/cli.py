@@ -609,7 +609,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_batch(args: argparse.Namespace) -> int:
-    from tigrid.study import batch
+    from tigrid.study import batch, harness
     from tigrid.study.families import FAMILIES, write_family
 
     if args.family not in FAMILIES:
@@ -620,9 +620,9 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     files = write_family(args.family, args.seed, args.count,
                          os.path.join(args.output, "scenarios"))
     tasks = batch.expand([str(path) for path in files], [])
-    print(f"before: {batch.machine_line()}")
+    print(harness.load_line())
     numbers = batch.measure_engine(tasks, args.workers, args.output)
-    print(f"after:  {batch.machine_line()}")
+    print(harness.load_line("end"))
     print(f"{numbers['tasks']} {args.family} tasks; one process: {numbers['sequential_s']:.1f} s;"
           f" LocalCluster of {numbers['workers']} workers: {numbers['batch_s']:.1f} s "
           f"(start-up {numbers['startup_s']:.1f} s); speed-up {numbers['speedup']:.2f}x")

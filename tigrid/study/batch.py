@@ -675,14 +675,6 @@ class Progress:
             self.stream.flush()
 
 
-def machine_line() -> str:
-    """Cores and load average, for benchmark output on a shared machine."""
-    from tigrid import runtime
-
-    load = ", ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "-"
-    return f"cores available {runtime.available_cores()}, load average (1, 5, 15 min) {load}"
-
-
 
 # -- the engine against one process ------------------------------------------------------
 
