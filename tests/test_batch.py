@@ -23,6 +23,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from tigrid import runtime
 from tigrid.cli import main
 from tigrid.model.overrides import Param
 from tigrid.study import batch
@@ -62,6 +63,8 @@ def test_sweep_rows_equal_sequential_tigrid_plan(client, tmp_path):
         assert main(["plan", task.file, *args, "-o", str(reference)]) == 0
         expected = json.loads(reference.read_text())
         got = json.loads((out / "plans" / f"{task.id}.json").read_text())
+        # Each of the 2 workers initialised Taichi with its share of the cores.
+        assert got["settings"]["threads"] == max(1, runtime.available_cores() // 2)
         for mine, theirs in zip(got["objects"], expected["objects"], strict=True):
             assert mine["status"] == theirs["status"]
             assert mine["samples"] == theirs["samples"]

@@ -626,7 +626,9 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     print(f"{numbers['tasks']} {args.family} tasks; one process: {numbers['sequential_s']:.1f} s;"
           f" LocalCluster of {numbers['workers']} workers: {numbers['batch_s']:.1f} s "
           f"(start-up {numbers['startup_s']:.1f} s); speed-up {numbers['speedup']:.2f}x")
-    print(f"planning on the workers {numbers['planning_s']:.1f} s in all; engine overhead "
+    print(f"tasks alone (first submission to last result): {numbers['tasks_s']:.1f} s, "
+          f"speed-up {numbers['tasks_speedup']:.2f}x; planning on the workers "
+          f"{numbers['planning_s']:.1f} s in all; engine overhead "
           f"{numbers['overhead_per_task_s'] * 1e3:.0f} ms per task")
     return 0
 

@@ -351,10 +351,12 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             n = workers or runtime.available_cores()
             # One task on a worker at a time (Dask's default saturation queues a second
             # one there): a worker that dies, or is restarted after a timeout, then takes
-            # no other task with it.
+            # no other task with it. No statistical profiler: it samples every thread
+            # 100 times a second whatever CPU share the worker gets.
             stack.enter_context(dask.config.set(
                 {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                 "distributed.scheduler.worker-saturation": 1.0}))
+                 "distributed.scheduler.worker-saturation": 1.0,
+                 "distributed.worker.profile.enabled": False}))
             env = {"TIGRID_THREADS": str(threads)} if threads else {}
             # Worker processes started while SIGINT is ignored keep ignoring it (the
             # plugin does the same for restarted ones): Ctrl-C is the batch's to handle.
@@ -406,14 +408,16 @@ def dashboard_line(client) -> str:
 
 @dataclass
 class BatchResult:
-    """What :func:`run_batch` did; ``paths`` keyed ``results``, ``results_csv``,
-    ``summary``, ``summary_csv``, ``html``."""
+    """What :func:`run_batch` did: ``wall_s`` from the first submission to the last file
+    written, ``tasks_s`` to the last task's result; ``paths`` keyed ``results``,
+    ``results_csv``, ``summary``, ``summary_csv``, ``html``."""
 
     tasks: int
     ran: int
     skipped: int
     failed: int
     wall_s: float
+    tasks_s: float
     interrupted: bool
     paths: dict[str, Path]
 
@@ -517,9 +521,10 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
         client.cancel([f for f in futures if not f.done()])
     finally:
         bar.close()
-    wall = time.perf_counter() - clock
-    paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=wall)
-    return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed, wall, interrupted, paths)
+    tasks_s = time.perf_counter() - clock
+    paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=tasks_s)
+    return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed,
+                       time.perf_counter() - clock, tasks_s, interrupted, paths)
 
 
 def _record(future, task: Task) -> dict:
@@ -691,9 +696,10 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         ``batch_s``: :func:`open_cluster` and :func:`run_batch` end to end (cluster
         start, Taichi on every worker, the tasks, the result files, the cluster's stop);
         ``speedup``: their ratio; ``startup_s``: the cluster start with Taichi ready on
-        every worker; ``planning_s``: the sum of the tasks' planning time on the workers;
-        ``overhead_per_task_s``: worker time spent on anything but planning, per task,
-        ``(workers * (batch_s - startup_s) - planning_s) / tasks``.
+        every worker; ``tasks_s``: from the first submission to the last result;
+        ``tasks_speedup``: ``sequential_s / tasks_s``; ``planning_s``: the sum of the
+        tasks' times on the workers; ``overhead_per_task_s``: worker time spent on
+        anything but planning, per task, ``(workers * tasks_s - planning_s) / tasks``.
     """
     from tigrid import runtime
 
@@ -717,5 +723,6 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
     return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
             "batch_s": batch, "speedup": sequential / batch, "startup_s": startup,
+            "tasks_s": result.tasks_s, "tasks_speedup": sequential / result.tasks_s,
             "planning_s": planning,
-            "overhead_per_task_s": (workers * (batch - startup) - planning) / len(tasks)}
+            "overhead_per_task_s": (workers * result.tasks_s - planning) / len(tasks)}
