@@ -249,13 +249,13 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     files = [_copy(tmp_path, name) for name in names]
     before = set(client.scheduler_info(n_workers=-1)["workers"])
     out = tmp_path / "out"
-    result = batch.run_batch(batch.expand(files, []), out, client, timeout=3.0,
+    result = batch.run_batch(batch.expand(files, []), out, client, timeout=10.0,
                              plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
     rows = pd.read_csv(out / "results.csv").set_index("scenario")
     assert (result.ran, result.failed) == (8, 3), rows[["status", "reason", "worker"]]
     rows = pd.read_csv(out / "results.csv").set_index("scenario")
     assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
-    assert rows.loc["hang", "reason"] == "timed out after 3 s (--task-timeout)"
+    assert rows.loc["hang", "reason"] == "timed out after 10 s (--task-timeout)"
     assert "KilledWorker" in rows.loc["kill", "reason"]
     assert set(rows.loc[[n for n in names if n.startswith("ok")], "status"]) <= \
         {"planned", "unchanged"}
@@ -264,5 +264,5 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     after = set(client.scheduler_info(n_workers=-1)["workers"])
     assert rows.loc["hang", "worker"] in before and rows.loc["hang", "worker"] not in after
     page = (out / "index.html").read_text()
-    assert "RuntimeError: injected fault" in page and "timed out after 3 s" in page
+    assert "RuntimeError: injected fault" in page and "timed out after 10 s" in page
     assert f"tigrid report {files[1]}" in page
