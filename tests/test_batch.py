@@ -247,22 +247,22 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     # Last in the module: it restarts one worker and kills three.
     names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]
     files = [_copy(tmp_path, name) for name in names]
-    before = set(client.scheduler_info(n_workers=-1)["workers"])
     out = tmp_path / "out"
     result = batch.run_batch(batch.expand(files, []), out, client, timeout=10.0,
                              plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
     rows = pd.read_csv(out / "results.csv").set_index("scenario")
     assert (result.ran, result.failed) == (8, 3), rows[["status", "reason", "worker"]]
-    rows = pd.read_csv(out / "results.csv").set_index("scenario")
     assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
     assert rows.loc["hang", "reason"] == "timed out after 10 s (--task-timeout)"
     assert "KilledWorker" in rows.loc["kill", "reason"]
     assert set(rows.loc[[n for n in names if n.startswith("ok")], "status"]) <= \
         {"planned", "unchanged"}
     assert np.isfinite(rows.loc["ok0", "arrival"])
-    # The hung task's worker was restarted (a new process), so its sleep really ended.
+    # The hung task's worker was restarted (a new process), so its sleep really ended. (It
+    # may itself be a restart of one the kill task took down: the order is Dask's.)
     after = set(client.scheduler_info(n_workers=-1)["workers"])
-    assert rows.loc["hang", "worker"] in before and rows.loc["hang", "worker"] not in after
+    assert rows.loc["hang", "worker"].startswith("tcp://")
+    assert rows.loc["hang", "worker"] not in after and len(after) == 2
     page = (out / "index.html").read_text()
     assert "RuntimeError: injected fault" in page and "timed out after 10 s" in page
     assert f"tigrid report {files[1]}" in page
