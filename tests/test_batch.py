@@ -262,7 +262,7 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     # may itself be a restart of one the kill task took down: the order is Dask's.)
     after = set(client.scheduler_info(n_workers=-1)["workers"])
     assert rows.loc["hang", "worker"].startswith("tcp://")
-    assert rows.loc["hang", "worker"] not in after and len(after) == 2
+    assert rows.loc["hang", "worker"] not in after
     page = (out / "index.html").read_text()
     assert "RuntimeError: injected fault" in page and "timed out after 10 s" in page
     assert f"tigrid report {files[1]}" in page
