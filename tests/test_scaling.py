@@ -136,7 +136,8 @@ def test_page_has_the_memory_floor_and_the_fleet_table(study):
     floor = pd.read_csv(paths["floor"])
     assert list(floor["threads"]) == list(THREADS)
     # The floor is the triad's bytes at the measured time, and 24 bytes per relaxed cell.
-    assert np.allclose(floor["gb_per_s"], 24 * floor["elements"] / floor["median_s"] / 1e9)
+    assert (floor["min_s"] <= floor["median_s"]).all()
+    assert np.allclose(floor["gb_per_s"], 24 * floor["elements"] / floor["min_s"] / 1e9)
     assert np.allclose(floor["floor_ns_per_cell_sweep"], 24 / floor["gb_per_s"])
     page = parse_html(paths["html"].read_text())
     assert page.find("section", id="floor").find("table")

@@ -315,7 +315,8 @@ RELAX_BYTES_PER_CELL = 24
 
 def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
     """In this process: the STREAM triad ``a = b + 3 c`` as a Taichi kernel on the
-    configured threads; bytes per second counted as STREAM does (3 x 8 per element)."""
+    configured threads; bytes per second of the fastest repeat, counted as STREAM does
+    (3 x 8 per element)."""
     import taichi as ti
 
     from tigrid import runtime
@@ -344,10 +345,12 @@ def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
         triad()
         ti.sync()
         seconds.append(time.perf_counter() - clock)
-    median = float(np.median(seconds))
-    return {"threads": runtime.settings()["threads"], "elements": n, "median_s": median,
-            "gb_per_s": 3 * 8 * n / median / 1e9,
-            "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / median) * 1e9}
+    # The floor is the best the memory does: the fastest repeat, least disturbed by others.
+    best = float(np.min(seconds))
+    return {"threads": runtime.settings()["threads"], "elements": n,
+            "median_s": float(np.median(seconds)), "min_s": best,
+            "gb_per_s": 3 * 8 * n / best / 1e9,
+            "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / best) * 1e9}
 
 
 def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
