@@ -352,11 +352,17 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             # One task on a worker at a time (Dask's default saturation queues a second
             # one there): a worker that dies, or is restarted after a timeout, then takes
             # no other task with it. No statistical profiler: it samples every thread
-            # 100 times a second whatever CPU share the worker gets.
+            # 100 times a second whatever CPU share the worker gets. Dask's
+            # MALLOC_TRIM_THRESHOLD_=65536 makes glibc return every freed array to the
+            # system, which slows planning (numpy temporaries) by a quarter: left out.
             stack.enter_context(dask.config.set(
                 {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                  "distributed.scheduler.worker-saturation": 1.0,
-                 "distributed.worker.profile.enabled": False}))
+                 "distributed.worker.profile.enabled": False,
+                 "distributed.nanny.pre-spawn-environ": {
+                     key: value for key, value in
+                     dask.config.get("distributed.nanny.pre-spawn-environ").items()
+                     if key != "MALLOC_TRIM_THRESHOLD_"}}))
             env = {"TIGRID_THREADS": str(threads)} if threads else {}
             # Worker processes started while SIGINT is ignored keep ignoring it (the
             # plugin does the same for restarted ones): Ctrl-C is the batch's to handle.
