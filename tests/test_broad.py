@@ -58,12 +58,18 @@ def motions(draw, name):
     while s[-1] < route.length:
         acc = draw(st.floats(-2, 2))
         acc = max(acc, 1.0 - v[-1])
-        s.append(s[-1] + v[-1] + 0.5 * acc)
-        v.append(v[-1] + acc)
-        t.append(t[-1] + 1.0)
+        # The last interval ends where the path does, so that the samples have no jump.
+        rest = route.length - s[-1]
+        if v[-1] + 0.5 * acc < rest:
+            tau, s_next = 1.0, s[-1] + v[-1] + 0.5 * acc
+        else:
+            tau = 2 * rest / (v[-1] + math.sqrt(max(v[-1] ** 2 + 2 * acc * rest, 0.0)))
+            s_next = route.length
+        s.append(s_next)
+        v.append(v[-1] + acc * tau)
+        t.append(t[-1] + tau)
         a.append(acc)
     a.append(0.0)
-    s[-1] = min(s[-1], route.length)
     return PiecewiseMotion(route, radius, name, t, s, v, a, after)
 
 

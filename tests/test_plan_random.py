@@ -1,11 +1,17 @@
 """Property: on random scenarios the planner never reports a plan that collides or breaks a
-limit, reports "infeasible" only with a reason, and does not crash."""
+limit, reports "infeasible" only with a reason, and does not crash; on scenarios feasible
+by construction it plans every robot. Plans are judged by the independent checker of
+tests/oracle.py, not by the verifier the planner itself uses. The seed is fresh in every
+run and printed in pytest's header (replay: TIGRID_SEED=<seed>)."""
 
+import json
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from conftest import SEED
+from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
+from oracle import judge
 
 from tigrid.check.verify import verify_plan
 from tigrid.model.geometry import path_of
@@ -70,16 +76,30 @@ def scenarios(draw):
             "path": [{"line": (hit + after * direction).tolist()}],
         })
     planning = {"ds": 1.0, "after_goal": draw(st.sampled_from(["vanish", "stay"]))}
-    return parse_scenario({"name": "random", "planning": planning,
-                           "object": robots + obstacles}, "<random>")
+    raw = {"name": "random", "planning": planning, "object": robots + obstacles}
+    return raw, parse_scenario(raw, "<random>")
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-          derandomize=True)
-@given(scenarios())
-def test_random_scenarios_are_safe_or_infeasible_with_a_reason(scenario):
+def judged(raw, scenario):
+    """The plan, the independent judgement and the infeasible robots' names."""
     result = plan(scenario).plan
-    assert verify_plan(scenario, result) == []
+    plan_json = json.loads(result.to_json())
+    return result, judge(raw, plan_json, resolution=1e-3), {
+        o.name for o in result.objects if o.status == "infeasible"}
+
+
+@seed(SEED)
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios())
+def test_random_scenarios_are_safe_or_infeasible_with_a_reason(case):
+    raw, scenario = case
+    result, verdict, infeasible = judged(raw, scenario)
+    # An infeasible robot keeps its colliding nominal motion; everything else is clear.
+    assert not verdict.broken
+    assert {pair[0] for pair in verdict.collides} <= infeasible
+    assert not {pair[0] for pair in verdict.unsure} - infeasible
+    assert all(v.kind == "collision" and v.object in infeasible
+               for v in verify_plan(scenario, result))
     for spec in scenario.controllable():
         obj = result.object(spec.name)
         assert obj.status in ("planned", "unchanged", "infeasible")
@@ -87,3 +107,50 @@ def test_random_scenarios_are_safe_or_infeasible_with_a_reason(scenario):
             assert isinstance(obj.reason, str) and obj.reason
         else:
             assert obj.reason is None and obj.min_clearance >= 0
+
+
+@st.composite
+def feasible_scenarios(draw):
+    """One robot on a straight line that can always brake, wait for every obstacle to pass
+    and go on: every obstacle crosses its path well beyond its braking distance, at an
+    angle that keeps it clear of the first 30 % of the path."""
+    length = draw(st.floats(150.0, 250.0))
+    speed = draw(st.floats(5.0, 12.0))
+    a_max = draw(st.floats(5.0, 10.0))
+    radius = draw(st.floats(1.0, 4.0))
+    heading = draw(st.floats(0, 2 * math.pi))
+    e = np.array([math.cos(heading), math.sin(heading)])
+    start = np.array([draw(coord), draw(coord)])
+    robot = {"name": "robot", "controllable": True, "priority": 1, "radius": radius,
+             "speed": speed, "v_max": 2 * speed, "v_min": 0.0, "a_max": a_max,
+             "start": start.tolist(), "path": [{"line": (start + length * e).tolist()}]}
+    obstacles = []
+    for k in range(draw(st.integers(1, 4))):
+        r = draw(st.floats(1.0, 5.0))
+        s_hit = draw(st.floats(0.5, 0.9)) * length
+        sin = draw(st.floats(0.5, 1.0))
+        angle = heading + draw(st.sampled_from([1, -1])) * math.asin(sin) + draw(
+            st.sampled_from([0.0, math.pi]))
+        assert (s_hit - 0.3 * length) * sin > radius + r + 2.0
+        u = np.array([math.cos(angle), math.sin(angle)])
+        hit = start + s_hit * e
+        obstacle_speed = draw(st.floats(4.0, 20.0))
+        before = draw(st.floats(30.0, 100.0))
+        t_hit = s_hit / speed + draw(st.floats(-2.0, 2.0))
+        obstacles.append({"name": f"obstacle{k + 1}", "radius": r, "speed": obstacle_speed,
+                          "start_time": t_hit - before / obstacle_speed,
+                          "start": (hit - before * u).tolist(),
+                          "path": [{"line": (hit + draw(st.floats(30.0, 100.0)) * u)
+                                    .tolist()}]})
+    raw = {"name": "feasible", "planning": {"ds": 1.0}, "object": [robot] + obstacles}
+    return raw, parse_scenario(raw, "<feasible>")
+
+
+@seed(SEED)
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(feasible_scenarios())
+def test_scenarios_feasible_by_construction_are_planned(case):
+    raw, scenario = case
+    result, verdict, infeasible = judged(raw, scenario)
+    assert not infeasible, result.object("robot").reason
+    assert not verdict.unsafe and not verdict.unsure

@@ -1,4 +1,4 @@
-"""Writing output files: never half written."""
+"""Reading input files with a size limit; writing output files: never half written."""
 
 from __future__ import annotations
 
@@ -37,3 +37,16 @@ def check_writable(path: str | os.PathLike) -> None:
         raise OSError(f"{path}: cannot write: directory {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OSError(f"{path}: cannot write: directory {str(parent)!r} is not writable")
+
+
+def read_limited(path: str | os.PathLike, limit: int) -> bytes:
+    """The bytes of the file at ``path``; an ``OSError`` when it holds more than ``limit``.
+
+    At most ``limit + 1`` bytes are read, so an endless file (``/dev/zero``, a FIFO that
+    never closes its writer) cannot exhaust memory.
+    """
+    with open(path, "rb") as handle:
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise OSError(f"larger than the limit of {limit / 2**20:g} MiB for this kind of file")
+    return data

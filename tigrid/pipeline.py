@@ -21,7 +21,7 @@ from tigrid.check.conflicts import Conflict, nominal_conflicts
 from tigrid.check.verify import Violation, encounter, object_motion, verify_plan
 from tigrid.errors import PlanFileError
 from tigrid.model.geometry import desired_arrival, path_of
-from tigrid.model.plan import Plan, Status, load_plan
+from tigrid.model.plan import Plan, load_plan
 from tigrid.model.scenario import ObjectSpec, Scenario
 from tigrid.planning.planner import STAGES, Leg, Planned, plan
 from tigrid.planning.stg import STG, build_stg, object_grid
@@ -396,5 +396,6 @@ def solver_agreement(legs: Mapping[str, tuple[Leg, ...]]) -> tuple[Agreement, ..
 
 
 def checked_objects(result: Run) -> int:
-    """How many controllable objects of the shown plan verification checked."""
-    return sum(obj.status in (Status.PLANNED, Status.UNCHANGED) for obj in result.plan.objects)
+    """How many controllable objects of the shown plan verification checked (all of them,
+    whatever their status)."""
+    return sum(obj.controllable for obj in result.plan.objects)

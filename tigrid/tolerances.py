@@ -47,9 +47,13 @@ CONTACT = 1e-9
 LIMIT_RTOL = 1e-9
 
 # A plan file's samples match the scenario (start, goal, path, s and v consistent with
-# constant acceleration) within this, relative to the path length or the speed: plan
-# files store decimals that other tools may have rounded.
-SAMPLE_RTOL = 1e-6
+# constant acceleration from one sample to the next) within this many units of rounding
+# of the step itself: SAMPLE_ULPS * eps * (the sum of the magnitudes of the step's terms
+# and of its times times the speeds they multiply); see check.verify.step_tolerance. Plan
+# files carry full double precision (json.dumps does); rounding that a step's own
+# arithmetic cannot explain is a jump, never noise. The planner's own samples stay
+# within one such unit.
+SAMPLE_ULPS = 64
 
 # A route's bounding box is grown by this, relative to its coordinates and length, so that
 # the broad phase never drops a pair that rounding puts on the box's edge.

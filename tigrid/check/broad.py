@@ -112,8 +112,11 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     p_a = a.position(t)
     p_b = _positions([others[k] for k in live], t)
     d = np.hypot(p_b[..., 0] - p_a[:, 0], p_b[..., 1] - p_a[:, 1])
-    bound = np.maximum(0.5 * (d[:, :-1] + d[:, 1:] - lipschitz[live, None] * step),
-                       gap[live, None])
+    # A motion whose samples jump (by rounding, or a bad plan file) can hide its jumps
+    # between two grid times.
+    jumps = a.jump + np.array([others[k].jump for k in live])
+    bound = np.maximum(0.5 * (d[:, :-1] + d[:, 1:] - lipschitz[live, None] * step)
+                       - jumps[:, None], gap[live, None])
     lo, hi = times[live, 0], times[live, 1]
     relevant = (t[None, 1:] >= lo[:, None]) & (t[None, :-1] <= hi[:, None])
     near = relevant & (bound < reach[live, None])

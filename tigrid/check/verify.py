@@ -1,31 +1,43 @@
 """Verification: a plan is checked in continuous time against the exact disk geometry.
 
-Every planned or unchanged controllable object is checked against every object it must
-avoid (the uncontrolled ones and the controllable ones of higher priority, with the motion
-the plan gives them) and against its own limits. Collision checking is rigorous, not
-sampled: the centre distance ``d(t)`` of two objects is Lipschitz with constant
-``v_i + v_j`` (both move along arc-length parametrised paths), so over ``[t_a, t_b]``
+Every controllable object (planned, unchanged or infeasible) is checked against every
+object it must avoid (the uncontrolled ones, at the nominal motion the scenario gives them,
+and the controllable ones of higher priority, with the motion the plan gives them) and
+against its own limits.
 
-    min d >= (d(t_a) + d(t_b) - (v_i + v_j) (t_b - t_a)) / 2,
+The samples are the motion: between two samples ``s, v, a`` must follow constant
+acceleration exactly, up to floating-point rounding of that step (:func:`step_tolerance`);
+anything else (a jump, a drift, a speed that does not match ``s``) is a ``samples``
+violation. Collision checking is rigorous, not sampled: the centre distance ``d(t)`` of two
+objects is Lipschitz with constant ``V_i + V_j``, the largest speeds their motions reach
+(from the samples' polynomials, never a limit taken on trust), so over ``[t_a, t_b]``
 
-and every interval whose bound does not clear ``R_i + R_j`` is bisected until it does or a
-sampled distance proves a collision.
+    min d >= (d(t_a) + d(t_b) - (V_i + V_j) (t_b - t_a)) / 2 - (J_i + J_j),
+
+with ``J`` the largest rounding jump of each motion at its knots, and every interval whose
+bound does not clear ``R_i + R_j`` is bisected until it does or a sampled distance proves a
+collision.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from tigrid.check import broad
+from tigrid.errors import PlanFileError
 from tigrid.model.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
-from tigrid.model.plan import Plan, Samples, Status
+from tigrid.model.plan import ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Scenario
-from tigrid.tolerances import CONTACT, LIMIT_RTOL, SAMPLE_RTOL
+from tigrid.tolerances import CONTACT, LIMIT_RTOL, SAMPLE_ULPS
 
+_EPS = float(np.finfo(float).eps)
 _BISECTIONS = 60
 _MAX_POINTS = 4_000_000
+# The first grid of an encounter: at most this many samples (bisection does the rest).
+_MAX_INITIAL = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -96,8 +108,10 @@ def encounter(a: Motion, b: Motion, step: float,
     if not lo <= hi:
         return Encounter(np.inf, np.nan, True)
     radius = a.radius + b.radius
+    # Jumps of either motion at its knots can hide this much between two sampled distances.
+    slack = a.jump + b.jump
     lipschitz = a.v_bound + b.v_bound
-    n = max(2, int(np.ceil((hi - lo) / step)) + 1)
+    n = int(np.clip(np.ceil((hi - lo) / step) + 1, 2, _MAX_INITIAL))
     parts = [np.linspace(lo, hi, n), np.array([lo, hi])]
     parts += [k[(k > lo) & (k < hi)] for k in (_knots(a), _knots(b))]
     t = _samples_in(parts, window)
@@ -108,11 +122,14 @@ def encounter(a: Motion, b: Motion, step: float,
     for _ in range(_BISECTIONS):
         if clearance < -CONTACT:
             return Encounter(clearance, t_best, True)
-        bound = 0.5 * (d[:-1] + d[1:] - lipschitz * np.diff(t))
+        if clearance < slack - CONTACT:
+            # Every interval that ends at that sample keeps a bound below R_i + R_j.
+            return Encounter(clearance, t_best, False)
+        reach = lipschitz * np.diff(t) + 2 * slack
+        bound = 0.5 * (d[:-1] + d[1:] - reach)
         # An interval too short to move the distance by CONTACT needs no bisection:
         # its bound is already within the tolerance of its sampled ends.
-        open_ = np.flatnonzero((bound < radius - CONTACT)
-                               & (lipschitz * np.diff(t) > CONTACT))
+        open_ = np.flatnonzero((bound < radius - CONTACT) & (reach > CONTACT))
         if open_.size == 0:
             return Encounter(clearance, t_best, True)
         if t.size + open_.size > _MAX_POINTS:
@@ -163,14 +180,24 @@ def object_motion(obj: ObjectSpec, samples: Samples | None,
                            samples.v, samples.a, after_goal, samples.j)
 
 
-def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
+def step_tolerance(*magnitudes: np.ndarray) -> np.ndarray:
+    """The floating-point tolerance of a quantity computed from terms of these sizes.
+
+    ``SAMPLE_ULPS * eps * sum(|term|)``: rounding in any sum of the terms, or in the
+    times they were computed from, is a few ulps of the largest one.
+    """
+    return SAMPLE_ULPS * _EPS * sum(np.abs(m) for m in magnitudes)
+
+
+def check_samples(obj: ObjectSpec, samples: Samples, sample_dt: float) -> list[Violation]:
     """Check one controllable object's samples against its limits and its path.
 
-    Starts at s = 0, t = start_time and nominal speed; reaches the path's end; s, v and a
-    consistent with constant jerk between samples (constant acceleration when the samples
-    carry no ``j``); v within [v_min, v_max] and |a| <= a_max in continuous time; |j| <=
-    j_max and a continuous a when the object has ``j_max``; v^2 kappa <= a_lat_max when it
-    has ``a_lat_max``; x, y on the path.
+    Starts at s = 0, t = start_time and nominal speed; reaches the path's end; no two
+    samples further apart than ``sample_dt``; s and v follow from the previous sample's
+    s, v, a by constant jerk (constant acceleration when the samples carry no ``j``), to
+    :func:`step_tolerance` of that step; v within [v_min, v_max] and |a| <= a_max in
+    continuous time (relative tolerance 1e-9); |j| <= j_max and a continuous a when the
+    object has ``j_max``; v^2 kappa <= a_lat_max when it has ``a_lat_max``; x, y on the path.
     """
     t, s, v, a, x, y = samples.t, samples.s, samples.v, samples.a, samples.x, samples.y
     path = path_of(obj)
@@ -179,27 +206,26 @@ def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
     def add(kind: str, k: int, detail: str) -> None:
         found.append(Violation(obj.name, kind, float(t[k]), float(x[k]), float(y[k]), detail))
 
-    scale = max(path.length, 1.0)
-    if abs(t[0] - obj.start_time) > SAMPLE_RTOL or abs(s[0]) > SAMPLE_RTOL * scale:
+    if (abs(t[0] - obj.start_time) > step_tolerance(obj.start_time)
+            or abs(s[0]) > step_tolerance(path.length)):
         add("start", 0, f"must start at s=0, t={obj.start_time:g}; "
                         f"starts at s={s[0]:g}, t={t[0]:g}")
-    if abs(v[0] - obj.speed) > SAMPLE_RTOL * obj.speed:
+    if abs(v[0] - obj.speed) > step_tolerance(obj.speed):
         add("start", 0, f"must start at nominal speed {obj.speed:g}; starts at {v[0]:g}")
-    if abs(s[-1] - path.length) > SAMPLE_RTOL * scale:
+    if abs(s[-1] - path.length) > step_tolerance(path.length):
         add("goal", -1, f"must end at the goal s={path.length:g}; ends at s={s[-1]:g}")
     h = np.diff(t)
     if np.any(h <= 0):
-        add("samples", int(np.argmax(h <= 0)), "sample times must increase")
+        add("samples", int(np.argmax(h <= 0)) + 1, "sample times must increase")
         return found
+    wide = np.flatnonzero(h > sample_dt + step_tolerance(t[:-1], t[1:]))
+    if wide.size:
+        k = int(wide[0]) + 1
+        add("samples", k, f"sample {k} is {h[k - 1]:.6g} s after the previous one, more than "
+                          f"sample_dt {sample_dt:g} ({wide.size} such gap(s))")
     j = np.zeros_like(t) if samples.j is None else samples.j
-    s_next = s[:-1] + h * (v[:-1] + h * (0.5 * a[:-1] + h * j[:-1] / 6.0))
-    v_next = v[:-1] + h * (a[:-1] + 0.5 * h * j[:-1])
-    bad = np.flatnonzero((np.abs(s_next - s[1:]) > SAMPLE_RTOL * scale)
-                         | (np.abs(v_next - v[1:]) > SAMPLE_RTOL * max(obj.v_max, 1.0)))
-    if bad.size:
-        model = "constant acceleration" if samples.j is None else "constant jerk"
-        add("samples", int(bad[0]), f"s, v and a disagree with {model} at "
-                                    f"{bad.size} sample(s)")
+    for k, what in _disagreements(t, s, v, a, j):
+        add("samples", k, what)
     # Speed in continuous time: between samples it is the quadratic v + a tau + j tau^2/2,
     # whose extremum lies at an end or where the acceleration vanishes.
     v_peak, v_low = _speed_range(v, a, j, h)
@@ -220,10 +246,32 @@ def check_limits(obj: ObjectSpec, samples: Samples) -> list[Violation]:
     found += _jerk_and_lateral(obj, samples, j, h, v_peak, path)
     xy = path.position(s)
     off = np.hypot(xy[..., 0] - x, xy[..., 1] - y)
-    if np.any(off > SAMPLE_RTOL * scale):
+    if np.any(off > step_tolerance(path.length, xy[..., 0], xy[..., 1])):
         k = int(np.argmax(off))
         add("path", k, f"x, y are {off[k]:g} off the path at s={s[k]:g}")
     return found
+
+
+def _disagreements(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray,
+                   j: np.ndarray) -> list[tuple[int, str]]:
+    """The first sample whose s, and the first whose v, the previous sample does not imply."""
+    h = np.diff(t)
+    a0, j0, reach = a[:-1], j[:-1], np.maximum(np.abs(t[:-1]), np.abs(t[1:]))
+    s_next = s[:-1] + h * (v[:-1] + h * (0.5 * a0 + h * j0 / 6.0))
+    v_next = v[:-1] + h * (a0 + 0.5 * h * j0)
+    # The step's terms, and its times' rounding times the rates that multiply it.
+    tol_s = step_tolerance(s[:-1], s[1:], (np.abs(v[:-1]) + np.abs(a0) * h
+                                           + np.abs(j0) * h**2) * reach)
+    tol_v = step_tolerance(v[:-1], v[1:], (np.abs(a0) + np.abs(j0) * h) * reach)
+    out = []
+    for name, got, want, tol in (("s", s[1:], s_next, tol_s), ("v", v[1:], v_next, tol_v)):
+        bad = np.flatnonzero(np.abs(got - want) > tol)
+        if bad.size:
+            k = int(bad[0])
+            out.append((k + 1, f"sample {k + 1}: {name} = {got[k]:.17g}, but sample {k}'s "
+                               f"s, v, a imply {want[k]:.17g} (tolerance {tol[k]:.2g}); "
+                               f"{bad.size} sample(s) disagree"))
+    return out
 
 
 def _speed_range(v: np.ndarray, a: np.ndarray, j: np.ndarray,
@@ -254,7 +302,8 @@ def _jerk_and_lateral(obj: ObjectSpec, samples: Samples, j: np.ndarray, h: np.nd
             k = int(np.argmax(over))
             add("j_max", k, f"|j| = {abs(j[k]):g} > j_max {obj.j_max:g}")
         jump = np.abs(a[:-1] + j[:-1] * h - a[1:])
-        bad = np.flatnonzero(jump > SAMPLE_RTOL * obj.a_max)
+        reach = np.maximum(np.abs(samples.t[:-1]), np.abs(samples.t[1:]))
+        bad = np.flatnonzero(jump > step_tolerance(a[:-1], a[1:], j[:-1] * reach))
         if bad.size:
             add("j_max", int(bad[0]) + 1, f"the acceleration jumps by {jump[bad[0]]:g} "
                                           f"(infinite jerk) at {bad.size} sample(s)")
@@ -272,50 +321,119 @@ def _jerk_and_lateral(obj: ObjectSpec, samples: Samples, j: np.ndarray, h: np.nd
 def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
     """Every violation of ``plan`` for ``scenario``; an empty list means the plan is safe.
 
-    Objects the plan reports infeasible are not checked themselves (their nominal motion is
-    known to conflict), but the objects below them are checked against that motion.
+    Every controllable object is checked, whatever its status says: an ``infeasible`` one
+    keeps its nominal motion, and when that collides the plan is unsafe. Obstacles move as
+    the scenario says; their samples in the file must agree with that.
+
+    Raises
+    ------
+    PlanFileError
+        When the plan's objects do not match the scenario's: a controllable object missing,
+        an object twice or one the scenario does not have, or a different ``controllable``
+        or ``priority``.
     """
     after_goal = scenario.planning.after_goal
     step = scenario.planning.sample_dt
+    entries = plan_entries(scenario, plan)
     found: list[Violation] = []
-    by_name = {obj.name: obj for obj in plan.objects}
+    motions = {}
     for spec in scenario.objects:
-        if spec.name not in by_name:
-            found.append(Violation(spec.name, "samples", np.nan, np.nan, np.nan,
-                                   "the plan has no entry for this object"))
-    if found:
-        return found
-    motions = {spec.name: object_motion(spec, by_name[spec.name].samples
-                                        if spec.controllable else None, after_goal)
-               for spec in scenario.objects}
-    for spec in scenario.controllable():
-        entry = by_name[spec.name]
-        if entry.status is Status.INFEASIBLE:
+        entry = entries.get(spec.name)
+        if spec.controllable:
+            motions[spec.name] = object_motion(spec, entry.samples, after_goal)
             continue
-        first = entry.samples
-        if entry.status not in (Status.PLANNED, Status.UNCHANGED):
-            found.append(Violation(spec.name, "status", first.t[0], first.x[0],
-                                   first.y[0], f"a controllable object cannot be "
-                                                  f"{entry.status.value!r}"))
-        elif entry.status is Status.UNCHANGED and np.any(
-                np.abs(first.v - spec.speed) > SAMPLE_RTOL * spec.speed):
-            found.append(Violation(spec.name, "status", first.t[0], first.x[0],
-                                   first.y[0], "'unchanged' but not at constant nominal speed"))
+        motions[spec.name] = nominal_motion(spec, after_goal)
+        if entry is not None:
+            found += _obstacle_entry(spec, entry, motions[spec.name])
+    for spec in scenario.controllable():
+        entry = entries[spec.name]
         others = [motions[other.name] for other in scenario.avoided_by(spec)]
-        found += check_object(spec, entry.samples, motions[spec.name], others, step)[0]
+        found += _status(spec, entry)
+        found += check_object(spec, entry.samples, motions[spec.name], others, step,
+                              infeasible=entry.status is Status.INFEASIBLE)[0]
     return found
 
 
-def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
-                 others: list[Motion], step: float, *,
-                 broad_phase: bool = True) -> tuple[list[Violation], float]:
-    """One controllable object's violations (limits, then collisions) and min clearance.
+def plan_entries(scenario: Scenario, plan: Plan) -> dict[str, ObjectPlan]:
+    """The plan's entry of each scenario object, by name; raises PlanFileError (see
+    :func:`verify_plan`) when they do not match the scenario's objects."""
+    where = plan.source
+    counts = Counter(obj.name for obj in plan.objects)
+    for name, count in counts.items():
+        if count > 1:
+            raise PlanFileError(f"{where}: object '{name}': appears {count} times")
+        if name not in {spec.name for spec in scenario.objects}:
+            raise PlanFileError(f"{where}: object '{name}': not an object of "
+                                f"{scenario.source}")
+    entries = {obj.name: obj for obj in plan.objects}
+    for spec in scenario.objects:
+        entry = entries.get(spec.name)
+        if entry is None:
+            if spec.controllable:
+                raise PlanFileError(f"{where}: object '{spec.name}': missing (it is "
+                                    f"controllable in {scenario.source})")
+            continue
+        for key, value in (("controllable", spec.controllable), ("priority", spec.priority)):
+            if getattr(entry, key) != value:
+                raise PlanFileError(f"{where}: object '{spec.name}': key '{key}': "
+                                    f"{scenario.source} says {value!r}, the plan "
+                                    f"{getattr(entry, key)!r}")
+    return entries
 
-    ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid.
+
+def _status(spec: ObjectSpec, entry: ObjectPlan) -> list[Violation]:
+    """Whether a controllable object's status tells the truth about its samples."""
+    samples = entry.samples
+
+    def violation(detail: str) -> list[Violation]:
+        return [Violation(spec.name, "status", float(samples.t[0]), float(samples.x[0]),
+                          float(samples.y[0]), detail)]
+
+    if entry.status not in (Status.PLANNED, Status.UNCHANGED, Status.INFEASIBLE):
+        return violation(f"a controllable object cannot be {entry.status.value!r}")
+    if entry.status is not Status.PLANNED:
+        elapsed = samples.t - spec.start_time
+        off = np.abs(samples.v - spec.speed) > step_tolerance(spec.speed)
+        off |= (np.abs(samples.s - spec.speed * elapsed)
+                > step_tolerance(samples.s, spec.speed * samples.t))
+        if off.any():
+            return violation(f"{entry.status.value!r} but not at constant nominal speed "
+                             f"{spec.speed:g} (sample {int(np.argmax(off))})")
+    return []
+
+
+def _obstacle_entry(spec: ObjectSpec, entry: ObjectPlan, motion: Motion) -> list[Violation]:
+    """An uncontrolled object's entry must say so and agree with its nominal motion."""
+    samples = entry.samples
+    if entry.status is not Status.UNCONTROLLED:
+        return [Violation(spec.name, "status", float(samples.t[0]), float(samples.x[0]),
+                          float(samples.y[0]), f"an uncontrolled object cannot be "
+                                               f"{entry.status.value!r}")]
+    t = samples.t
+    off = np.abs(samples.s - motion.s(t))
+    slack = step_tolerance(t, motion.t_start, motion.t_end - motion.t_start)
+    off[(t < motion.t_start - slack) | (t > motion.t_end + slack)] = np.inf
+    bad = off > step_tolerance(motion.path.length, spec.speed * t)
+    if not bad.any():
+        return []
+    k = int(np.argmax(bad))
+    return [Violation(spec.name, "samples", float(samples.t[k]), float(samples.x[k]),
+                      float(samples.y[k]), f"sample {k} is not the scenario's nominal motion "
+                                           f"of this obstacle (which is what is checked)")]
+
+
+def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
+                 others: list[Motion], step: float, *, infeasible: bool = False,
+                 broad_phase: bool = True) -> tuple[list[Violation], float]:
+    """One controllable object's violations (samples, then collisions) and min clearance.
+
+    ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid;
+    ``step`` the scenario's ``sample_dt``. ``infeasible``: the samples are the nominal
+    motion of an object the plan calls infeasible (collisions say so).
     ``broad_phase=False`` checks every pair over its whole overlap (the reference the
     broad phase is tested against; both give the same violations and clearance).
     """
-    found = check_limits(obj, samples)
+    found = check_samples(obj, samples, step)
     if broad_phase:
         hits, clearance = _encounters(motion, others, step)
     else:
@@ -324,8 +442,11 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
     for other, hit in zip(others, hits, strict=True):
         if not hit.safe:
             x, y = motion.position(np.array(hit.t))
-            found.append(Violation(obj.name, "collision", hit.t, float(x), float(y),
-                                   hit.describe(other.name)))
+            detail = hit.describe(other.name)
+            if infeasible:
+                detail = (f"infeasible; its nominal motion collides with '{other.name}' at "
+                          f"t={hit.t:.3f} s ({detail})")
+            found.append(Violation(obj.name, "collision", hit.t, float(x), float(y), detail))
     return found, float(clearance)
 
 

@@ -147,6 +147,9 @@ class Motion:
         When the object appears, and when it reaches the end of its path.
     v_bound : float
         Upper bound of |ds/dt| over the whole motion (used for conservative STG cells).
+    jump : float
+        Upper bound of the jumps of s(t) (0 for a continuous motion): distance bounds
+        that compare two instants must allow for it.
     """
 
     path: Route
@@ -156,6 +159,7 @@ class Motion:
     t_end: float
     after_goal: AfterGoal
     v_bound: float
+    jump: float = 0.0
 
     def s(self, t: ArrayLike) -> np.ndarray:
         """Distance along the path at time t, clamped to [0, L] outside [t_start, t_end]."""
@@ -197,9 +201,12 @@ class NominalMotion(Motion):
 class PiecewiseMotion(Motion):
     """Piecewise constant jerk between knots, as in a plan file's samples.
 
-    On ``[t[k], t[k+1]]``: ``s = s[k] + v[k] tau + a[k] tau^2 / 2 + j[k] tau^3 / 6`` with
+    On ``[t[k], t[k+1])``: ``s = s[k] + v[k] tau + a[k] tau^2 / 2 + j[k] tau^3 / 6`` with
     ``tau = t - t[k]`` (``j`` None or zero: constant acceleration). Before ``t[0]`` s stays at
-    ``s[0]``, after ``t[-1]`` at ``s[-1]``.
+    ``s[0]``, after ``t[-1]`` at ``s[-1]``. Where the polynomial of one interval does not
+    end at the next knot's ``s``, s(t) jumps there: :attr:`jump` is the largest such jump,
+    :attr:`v_bound` the largest |v| any interval's polynomial reaches (whatever the knots'
+    ``v`` claim elsewhere).
     """
 
     def __init__(self, path: Route, radius: float, name: str, t, s, v, a,
@@ -214,7 +221,11 @@ class PiecewiseMotion(Motion):
             raise ValueError("knot times t must be strictly increasing")
         self.t_start, self.t_end = float(self.t[0]), float(self.t[-1])
         self.after_goal = after_goal
-        self.v_bound = float(speed_bound(self.v, self.a, self.j, np.diff(self.t)))
+        h = np.diff(self.t)
+        self.v_bound = float(speed_bound(self.v, self.a, self.j, h))
+        s_next = self.s_knots[:-1] + h * (self.v[:-1] + h * (0.5 * self.a[:-1]
+                                                             + h * self.j[:-1] / 6.0))
+        self.jump = float(np.max(np.abs(s_next - self.s_knots[1:]), initial=0.0))
 
     def s(self, t: ArrayLike) -> np.ndarray:
         t = np.clip(np.asarray(t, dtype=float), self.t_start, self.t_end)

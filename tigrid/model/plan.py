@@ -10,19 +10,19 @@ arrival-time field and traced speed path) are kept beside it, in
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import os
 from dataclasses import dataclass, field
 from enum import StrEnum
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
 
 from tigrid.errors import PlanFileError
-from tigrid.files import write_atomic
+from tigrid.files import read_limited, write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
 from tigrid.units import LENGTHS, Units
 
@@ -213,6 +213,7 @@ class Plan:
     timings: dict[str, float]
     runtime: dict[str, Any] = field(default_factory=dict)
     units: Units = Units()
+    source: str = "the plan"
 
     def object(self, name: str) -> ObjectPlan:
         """The plan of the object called ``name``."""
@@ -262,44 +263,72 @@ class Plan:
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> Plan:
-        """Build a plan from its JSON form; every defect is a :class:`PlanFileError`."""
+        """Build a plan from its JSON form; every defect is a :class:`PlanFileError`.
+
+        Every key is checked for its type and unknown keys are refused; numbers must be
+        finite JSON numbers (not strings, not booleans).
+        """
         _require(isinstance(data, dict), source, "the top level", "must be an object")
+        _known(data, _TOP_KEYS, source, "the top level")
         for key in ("scenario", "objects"):
             _require(key in data, source, "the top level", f"missing key '{key}'")
         objects = data["objects"]
         _require(isinstance(objects, list), source, "key 'objects'", "must be a list")
-        raw = data.get("settings")
-        _require(raw is None or isinstance(raw, dict), source, "key 'settings'",
-                 "must be an object")
+        for key in ("scenario", "tigrid_version"):
+            _require(type(data.get(key, "")) is str, source, f"key '{key}'",
+                     f"must be a string, got {_json_kind(data.get(key))}")
+        raw = _table(data.get("settings"), source, "settings", _is_setting,
+                     "a string, a finite number, true, false or null")
+        timings = _table(data.get("timings"), source, "timings", _is_number, "a finite number")
 
         def fail(key: str, message: str):
             raise PlanFileError(f"{source}: key 'settings.{key}': {message}")
 
         return cls(
-            scenario=str(data["scenario"]),
-            tigrid_version=str(data.get("tigrid_version", "")),
+            scenario=data["scenario"],
+            tigrid_version=data.get("tigrid_version", ""),
             settings=Settings.from_dict(raw, fail) if raw is not None else None,
             objects=[_object_from_dict(obj, source, n) for n, obj in enumerate(objects)],
-            timings={k: float(v) for k, v in (data.get("timings") or {}).items()},
+            timings={key: float(value) for key, value in (timings or {}).items()},
             runtime={key: value for key, value in (raw or {}).items() if key in RUNTIME_KEYS},
             units=_units_from_dict(data.get("units", {}), source),
+            source=source,
         )
 
 
 def load_plan(path: str | os.PathLike) -> Plan:
-    """Read a plan file written by ``tigrid plan`` (or by anything that follows formats.md)."""
+    """Read a plan file written by ``tigrid plan`` (or by anything that follows formats.md).
+
+    Files larger than :data:`MAX_PLAN_BYTES` and JSON nested too deep to parse are refused.
+    """
     source = str(path)
     try:
-        text = Path(path).read_text()
+        text = read_limited(path, MAX_PLAN_BYTES).decode("utf-8")
     except OSError as exc:
-        raise PlanFileError(f"{source}: cannot read plan file: {exc.strerror}") from None
+        raise PlanFileError(f"{source}: cannot read plan file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise PlanFileError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
+            from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise PlanFileError(
             f"{source}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
         ) from None
+    except RecursionError:
+        raise PlanFileError(f"{source}: invalid plan file: nested too deep") from None
+    except ValueError as exc:  # e.g. an integer with more digits than Python converts
+        raise PlanFileError(f"{source}: invalid JSON: {exc}") from None
     return Plan.from_dict(data, source)
+
+
+# A plan file holds a few numbers per sample; this is millions of samples.
+MAX_PLAN_BYTES = 256 << 20
+_TOP_KEYS = ("scenario", "tigrid_version", "units", "settings", "objects", "timings")
+_OBJECT_KEYS = ("name", "controllable", "priority", "status", "reason", "desired_arrival",
+                "arrival", "min_clearance", "delay", "max_abs_a", "speed_deviation", "grid",
+                "legs", "samples")
+_NUMBERS = ("desired_arrival", "arrival", "delay", "max_abs_a", "speed_deviation")
 
 
 def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
@@ -307,13 +336,25 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
     _require(isinstance(data, dict), source, where, "must be an object")
     for key in ("name", "status", "samples"):
         _require(key in data, source, where, f"missing key '{key}'")
-    name = str(data["name"])
+    name = data["name"]
+    _require(type(name) is str, source, where, f"key 'name': must be a string, got "
+                                               f"{_json_kind(name)}")
     where = f"object '{name}'"
+    _known(data, _OBJECT_KEYS, source, where)
     statuses = [status.value for status in Status]
     _require(data["status"] in statuses, source, where,
              f"key 'status': must be one of {', '.join(statuses)}, got {data['status']!r}")
+    for key, valid, what in (
+            ("controllable", lambda v: type(v) is bool, "true or false"),
+            ("priority", lambda v: v is None or type(v) is int, "an integer or null"),
+            ("reason", lambda v: v is None or type(v) is str, "a string or null"),
+            ("min_clearance", lambda v: v is None or _is_number(v), "a finite number or null"),
+            *((key, _is_number, "a finite number") for key in _NUMBERS)):
+        _require(key not in data or valid(data[key]), source, where,
+                 f"key '{key}': must be {what}, got {_json_kind(data.get(key))}")
     raw = data["samples"]
     _require(isinstance(raw, dict), source, where, "key 'samples': must be an object")
+    _known(raw, Samples.KEYS, source, where, prefix="samples.")
     arrays = {}
     for key in Samples.KEYS:
         if key in Samples.OPTIONAL and key not in raw:
@@ -321,13 +362,7 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
             # jerk (constant acceleration between samples).
             continue
         _require(key in raw, source, where, f"key 'samples.{key}': missing")
-        try:
-            values = np.asarray(raw[key], dtype=float)
-        except (TypeError, ValueError):
-            values = np.array([np.nan])
-        _require(values.ndim == 1 and values.size > 0 and np.all(np.isfinite(values)),
-                 source, where, f"key 'samples.{key}': must be a non-empty list of finite numbers")
-        arrays[key] = values
+        arrays[key] = _numbers(raw[key], source, where, f"samples.{key}")
     sizes = {values.size for values in arrays.values()}
     _require(len(sizes) == 1, source, where, "key 'samples': every list must have the same length")
     samples = Samples(**arrays)
@@ -335,15 +370,22 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
              "key 'samples.t': sample times must increase")
     grid, leg_grids = None, ()
     if data.get("grid") is not None:
+        legs = data.get("legs") or []
+        _require(isinstance(data["grid"], dict) and isinstance(legs, list)
+                 and all(isinstance(leg, dict) for leg in legs)
+                 and all(_is_number(v) for table in [data["grid"], *legs]
+                         for key, v in table.items() if key != "solver"),
+                 source, where, "key 'grid' or 'legs': malformed (numbers must be finite "
+                                "JSON numbers)")
         try:
             grid = ObjectGrid(float(data["grid"]["ds"]), float(data["grid"]["horizon"]))
-            leg_grids = tuple(LegGrid.from_dict(leg) for leg in data.get("legs") or ())
+            leg_grids = tuple(LegGrid.from_dict(leg) for leg in legs)
         except (KeyError, TypeError, ValueError) as exc:
             raise PlanFileError(f"{source}: {where}: key 'grid' or 'legs': malformed "
                                 f"({type(exc).__name__}: {exc})") from None
     return ObjectPlan(
         name=name,
-        controllable=bool(data.get("controllable", False)),
+        controllable=data.get("controllable", False),
         priority=data.get("priority"),
         status=Status(data["status"]),
         reason=data.get("reason"),
@@ -354,6 +396,53 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
         grid=grid,
         leg_grids=leg_grids,
     )
+
+
+def _known(table: dict, allowed: tuple[str, ...], source: str, where: str,
+           prefix: str = "") -> None:
+    for key in table:
+        close = difflib.get_close_matches(str(key), allowed, n=1)
+        hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
+        _require(key in allowed, source, where, f"key '{prefix}{key}': unknown key{hint}")
+
+
+def _is_number(value: Any) -> bool:
+    return type(value) in (int, float) and math.isfinite(value)
+
+
+def _is_setting(value: Any) -> bool:
+    return value is None or type(value) in (str, bool) or _is_number(value)
+
+
+def _json_kind(value: Any) -> str:
+    names = {str: "a string", bool: "a boolean", int: "a number", float: "a number",
+             dict: "an object", list: "a list", type(None): "null"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _table(value: Any, source: str, key: str, valid, what: str) -> dict[str, Any] | None:
+    if value is None:
+        return None
+    _require(isinstance(value, dict), source, f"key '{key}'",
+             f"must be an object, got {_json_kind(value)}")
+    for name, item in value.items():
+        _require(valid(item), source, f"key '{key}.{name}'",
+                 f"must be {what}, got {_json_kind(item)}")
+    return value
+
+
+def _numbers(values: Any, source: str, where: str, key: str) -> np.ndarray:
+    """A non-empty JSON list of finite numbers as a float array."""
+    _require(isinstance(values, list) and len(values) > 0
+             and all(type(x) in (int, float) for x in values), source, where,
+             f"key '{key}': must be a non-empty list of numbers")
+    try:
+        array = np.array(values, dtype=float)
+    except OverflowError:  # an integer beyond float range
+        array = np.array([np.inf])
+    _require(bool(np.all(np.isfinite(array))), source, where,
+             f"key '{key}': must be a non-empty list of finite numbers")
+    return array
 
 
 def _units_from_dict(data: Any, source: str) -> Units:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from tigrid.errors import ScenarioError, describe
+from tigrid.files import read_limited
 from tigrid.model.settings import AfterGoal, Objective, Regions, Settings, Solver
 from tigrid.tolerances import SAME_POINT
 from tigrid.units import LENGTHS, Units
@@ -25,6 +26,9 @@ __all__ = ["AfterGoal", "Arc", "Line", "ObjectSpec", "Objective", "Point", "Regi
            "Scenario", "Segment", "Settings", "Solver", "load_scenario", "parse_scenario"]
 
 Point = tuple[float, float]
+
+# Scenario files are hand-written tables: a megabyte is thousands of objects.
+MAX_SCENARIO_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -119,8 +123,9 @@ def load_scenario(path: str | Path) -> Scenario:
     Raises
     ------
     ScenarioError
-        For a missing or unreadable file, a TOML syntax error (with its line) and every
-        invalid value; the message names the file, the object and the key.
+        For a missing or unreadable file, one larger than :data:`MAX_SCENARIO_BYTES`, a
+        TOML syntax error (with its line), nesting too deep to parse and every invalid
+        value; the message names the file, the object and the key.
     """
     return parse_scenario(read_toml(path), source=str(path))
 
@@ -131,11 +136,12 @@ def read_toml(path: str | Path) -> dict:
     Raises
     ------
     ScenarioError
-        For a missing or unreadable file, text that is not UTF-8 and a TOML syntax error.
+        For a missing or unreadable file, one larger than :data:`MAX_SCENARIO_BYTES`,
+        text that is not UTF-8, a TOML syntax error and nesting too deep to parse.
     """
     source = str(path)
     try:
-        text = Path(path).read_bytes().decode("utf-8")
+        text = read_limited(path, MAX_SCENARIO_BYTES).decode("utf-8")
     except OSError as exc:
         raise ScenarioError(f"{source}: cannot read scenario: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
@@ -145,6 +151,8 @@ def read_toml(path: str | Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: invalid TOML: nested too deep") from None
 
 
 def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
