@@ -49,3 +49,10 @@ def batch(session: nox.Session) -> None:
     session.run("tigrid", "batch", *(session.posargs or [
         "--generate", "crossing", "--count", "20", "--param", "a_max=2,4,8",
         "--workers", "2", "-o", "reports/batch"]))
+
+
+@nox.session(default=False)
+def mutants(session: nox.Session) -> None:
+    """Deliberate faults in the verifier (tests/mutants.py): each must fail its tests."""
+    session.install("-e", ".[test]")
+    session.run("python", "tests/mutants.py")

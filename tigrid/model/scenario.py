@@ -29,6 +29,9 @@ Point = tuple[float, float]
 
 # Scenario files are hand-written tables: a megabyte is thousands of objects.
 MAX_SCENARIO_BYTES = 1 << 20
+# Every number of a scenario is at most this in magnitude, and so is every object's
+# nominal travel time: sums and products of a few of them stay far from overflow.
+MAX_MAGNITUDE = 1e12
 
 
 @dataclass(frozen=True)
@@ -218,9 +221,15 @@ def _number(value: Any, key: str, where: _Where) -> float:
     # bool is an int subclass in Python; `radius = true` is a typo, not 1.0.
     if isinstance(value, bool) or not isinstance(value, int | float):
         where.fail(key, f"must be a number, got {describe(value)}")
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:
+        where.fail(key, "must be finite, got an integer beyond floating-point range")
+    if not math.isfinite(number):
         where.fail(key, f"must be finite, got {value}")
-    return float(value)
+    if abs(number) > MAX_MAGNITUDE:
+        where.fail(key, f"must be within +-{MAX_MAGNITUDE:g}, got {number:g}")
+    return number
 
 
 def _positive(value: Any, key: str, where: _Where) -> float:
@@ -284,8 +293,23 @@ def _parse_object(raw: dict, index: int, source: str) -> ObjectSpec:
     control = _parse_control(raw, speed, where) if controllable else _no_control(raw, where)
     start = _point(_required(raw, "start", where), "start", where)
     path = _parse_path(_required(raw, "path", where), start, start_time, controllable, where)
+    travel = _length(start, path) / speed
+    if not travel <= MAX_MAGNITUDE:
+        where.fail("speed", f"the nominal travel time (path length / speed = {travel:g} s) "
+                            f"must be at most {MAX_MAGNITUDE:g} s")
     return ObjectSpec(name, controllable, control[0], radius, speed, start_time, *control[1:4],
                       start, path, *control[4:])
+
+
+def _length(start: Point, path: tuple[Segment, ...]) -> float:
+    """The path's length (as geometry.Route measures it), for the load-time range checks."""
+    total, point = 0.0, start
+    for segment in path:
+        end = segment.end_point(point)
+        total += (segment.radius(point) * math.radians(abs(segment.sweep))
+                  if isinstance(segment, Arc) else math.dist(point, end))
+        point = end
+    return total
 
 
 def _parse_control(raw: dict, speed: float, where: _Where):

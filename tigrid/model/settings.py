@@ -21,6 +21,11 @@ from tigrid.tolerances import COUNT
 
 # Cells spanning a path at the default resolution.
 DEFAULT_CELLS = 400
+# The largest grid (cells) or sample array (samples x SAMPLE_CELLS) one run may build by
+# default: some 20 bytes per cell in each of a few arrays, well within a laptop's memory.
+MAX_CELLS = 20_000_000
+# A plan file's sample holds about ten numbers: it counts as this many cells.
+SAMPLE_CELLS = 10
 # The plan file's word for a ds or horizon that tigrid chose per object.
 DEFAULT = "default"
 
@@ -87,14 +92,15 @@ class Settings:
     weight_speed: float = 1.0
     weight_accel: float = 0.1
     weight_jerk: float = 0.01
+    max_cells: float = MAX_CELLS
 
     KEYS: ClassVar[tuple[str, ...]] = (
         "objective", "regions", "after_goal", "ds", "horizon", "control_cycle", "sample_dt",
-        "solver", "profile", "weight_speed", "weight_accel", "weight_jerk")
+        "solver", "profile", "weight_speed", "weight_accel", "weight_jerk", "max_cells")
     # What a run may change; the rest describes the scenario's world (after_goal) and its
     # plan file (control_cycle, sample_dt), which the verifier reads from the scenario.
     OVERRIDABLE: ClassVar[tuple[str, ...]] = ("objective", "regions", "solver", "ds", "horizon",
-                                              "profile")
+                                              "profile", "max_cells")
 
     @classmethod
     def parse(cls, raw: Mapping[str, Any], fail: Fail) -> Settings:

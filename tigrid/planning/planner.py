@@ -30,7 +30,7 @@ from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
 from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
 from tigrid.model.settings import ProfileKind, Settings
-from tigrid.planning import eikonal, reach
+from tigrid.planning import budget, eikonal, reach
 from tigrid.planning.corridor import Corridor, corridor
 from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
@@ -124,16 +124,18 @@ class _Blocked(Exception):
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
          ds: float | None = None, horizon: float | None = None,
-         profile: str | ProfileKind | None = None, broad_phase: bool = True) -> Planned:
+         profile: str | ProfileKind | None = None, max_cells: float | None = None,
+         broad_phase: bool = True) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
     ----------
     scenario : Scenario
         A loaded scenario.
-    solver, objective, regions, ds, horizon, profile
+    solver, objective, regions, ds, horizon, profile, max_cells
         Override the scenario's ``[planning]`` values (:meth:`Settings.override`; a bad
-        value raises ScenarioError).
+        value raises ScenarioError). Grids and sample arrays beyond ``max_cells`` are
+        refused before any work (:mod:`tigrid.planning.budget`).
     broad_phase : bool
         Skip the pairs and times that cannot conflict (:mod:`tigrid.check.broad`) in the
         STGs and the checks; False is the brute-force reference, with the same plan.
@@ -148,7 +150,9 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
-                                          horizon=horizon, profile=profile)
+                                          horizon=horizon, profile=profile,
+                                          max_cells=max_cells)
+    _check_sizes(scenario, settings)
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
     runtime.ensure_init()
@@ -199,6 +203,17 @@ def _free_optimal_path(stg: STG, start: Start, s_end: float, v_max: float,
     return np.column_stack([s, start.t + tau])
 
 
+def _check_sizes(scenario: Scenario, settings: Settings) -> None:
+    """Every object's grid and samples within the budget, estimated with nominal motions
+    (each object is checked again against its actual obstacles before it is planned)."""
+    for obj in scenario.uncontrolled():
+        budget.check_obstacle(scenario, settings, obj)
+    nominal = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
+    for obj in scenario.controllable():
+        budget.check_sizes(scenario, settings, obj,
+                           [nominal[other.name] for other in scenario.avoided_by(obj)])
+
+
 def _motion_of(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan | None) -> Motion:
     return object_motion(obj, result.samples if result else None, scenario.planning.after_goal)
 
@@ -222,6 +237,7 @@ class _ObjectPlanner:
         self.path: Route = path_of(obj)
         self.limits = Limits(obj.v_min, obj.v_max, obj.a_max)
         self.desired = desired_arrival(obj)
+        budget.check_sizes(scenario, settings, obj, obstacles)
         self.grid = object_grid(settings, obj, obstacles)
         self.t_limit = obj.start_time + self.grid.horizon
         self.preview = max(5 * settings.control_cycle, (obj.v_max - obj.v_min) / obj.a_max)
@@ -242,7 +258,12 @@ class _ObjectPlanner:
         else:
             attempts = [(divisor, slowdown, "objective", preview_divisor)
                         for divisor, slowdown, preview_divisor in _ATTEMPTS]
+        # The budget checked the first grid; a finer retry must fit it too (divisor^2 cells).
+        full = (self.path.length / self.grid.ds) * (self.grid.horizon * self.obj.speed
+                                                    / self.grid.ds)
         for divisor, slowdown, goal, preview_divisor in attempts:
+            if not budget.fits(self.settings, full * divisor, divisor):
+                continue
             preview = (None if preview_divisor is None else
                        max(2 * self.settings.control_cycle, self.preview / preview_divisor))
             try:

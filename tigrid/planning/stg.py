@@ -235,11 +235,44 @@ def _cross(u: np.ndarray, v: np.ndarray) -> float:
 
 
 def object_grid(settings: Settings, obj: ObjectSpec, obstacles: Sequence[Motion]) -> ObjectGrid:
-    """The resolution of ``obj``'s STG among ``obstacles`` (:meth:`Settings.grid`)."""
+    """The resolution of ``obj``'s STG among ``obstacles`` (:meth:`Settings.grid`).
+
+    The default horizon waits only for the obstacles that can come near the path at all
+    (:func:`relevant`): one far away, however slow, does not stretch it.
+    """
     return settings.grid(
         length=path_of(obj).length, speed=obj.speed, start_time=obj.start_time,
         desired=desired_arrival(obj), min_radius=min([obj.radius] + [o.radius for o in obstacles]),
-        t_last=max((o.t_end for o in obstacles), default=obj.start_time))
+        t_last=max((o.t_end for o in obstacles if relevant(obj, o)), default=obj.start_time))
+
+
+# Points per route when testing whether two routes come near each other.
+_ROUTE_POINTS = 2000
+
+
+def relevant(obj: ObjectSpec, other: Motion) -> bool:
+    """Whether ``other``'s disk, anywhere on its route, can come within reach of ``obj``'s
+    disk anywhere on its path (conservative: True when in doubt).
+
+    Both routes are sampled at most ``h`` apart along their length; every point of a route
+    is within ``h / 2`` of a sample, so two routes whose samples stay more than
+    ``R_i + R_j + (h_i + h_j) / 2`` apart never come within ``R_i + R_j``.
+    """
+    path = path_of(obj)
+    reach = obj.radius + other.radius
+    if box_gap(path.box, other.path.box) >= reach:
+        return False
+    points, spacing = [], []
+    for route in (path, other.path):
+        n = _ROUTE_POINTS
+        points.append(route.position(np.linspace(0.0, route.length, n)))
+        spacing.append(route.length / (n - 1))
+    mine, theirs = points
+    closest = np.inf
+    for chunk in np.array_split(mine, 8):
+        closest = min(closest, float(np.min(np.hypot(chunk[:, None, 0] - theirs[None, :, 0],
+                                                     chunk[:, None, 1] - theirs[None, :, 1]))))
+    return closest - 0.5 * sum(spacing) < reach
 
 
 def object_stg(scenario: Scenario, name: str, *, n_s: int | None = None,
