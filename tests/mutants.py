@@ -43,7 +43,7 @@ MUTANTS = [
      "np.concatenate([d, d_mid])[order]\n    return Encounter(clearance, t_best, False)",
      "np.concatenate([d, d_mid])[order]\n    return Encounter(clearance, t_best, True)"),
     ("short intervals skipped at 1e-3", VERIFY, "& (reach > CONTACT))", "& (reach > 1e-3))"),
-    ("no consistency check", VERIFY, "    for k, what in _disagreements(t, s, v, a):",
+    ("no consistency check", VERIFY, "    for k, what in _disagreements(t, s, v, a, j):",
      "    for k, what in []:"),
     ("consistency tolerance 1e6 times looser", VERIFY, "    tol_s = step_tolerance(",
      "    tol_s = 1e6 * step_tolerance("),
@@ -90,21 +90,18 @@ MUTANTS = [
 ]
 
 
-def run(mutant, workdir: Path) -> tuple[bool, str]:
-    """(killed, by which suite) for one mutant, in a fresh copy of the package."""
+def run(mutant, snapshot: Path, workdir: Path) -> tuple[bool, str]:
+    """(killed, by which suite) for one mutant, in a fresh copy of ``snapshot``."""
     name, path, old, new = mutant
     if workdir.exists():
         shutil.rmtree(workdir)
-    workdir.mkdir()
-    for part in ("tigrid", "tests", "scenarios", "pyproject.toml"):
-        source = ROOT / part
-        (shutil.copytree if source.is_dir() else shutil.copy)(source, workdir / part)
+    shutil.copytree(snapshot, workdir)
     target = workdir / path
     text = target.read_text()
-    if text.count(old) != 1:
+    if old and text.count(old) != 1:
         raise SystemExit(f"mutant {name!r}: the text to replace occurs {text.count(old)} "
                          f"times in {path} (the code changed: update tests/mutants.py)")
-    target.write_text(text.replace(old, new))
+    target.write_text(text.replace(old, new) if old else text)
     for suite in SUITES:
         done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
                                "-W", "ignore", *suite], cwd=workdir, capture_output=True,
@@ -119,9 +116,19 @@ def run(mutant, workdir: Path) -> tuple[bool, str]:
 def main() -> int:
     killed = 0
     with tempfile.TemporaryDirectory() as tmp:
+        # One snapshot of the package, so that edits made meanwhile change nothing here.
+        snapshot = Path(tmp) / "snapshot"
+        snapshot.mkdir()
+        for part in ("tigrid", "tests", "scenarios", "pyproject.toml"):
+            source = ROOT / part
+            (shutil.copytree if source.is_dir() else shutil.copy)(source, snapshot / part)
+        # The unchanged package must pass, or every mutant would look killed.
+        if run(("none", VERIFY, "", ""), snapshot, Path(tmp) / "copy")[0]:
+            print("the unchanged package fails its tests: no score")
+            return 1
         for mutant in MUTANTS:
             clock = time.perf_counter()
-            dead, by = run(mutant, Path(tmp) / "copy")
+            dead, by = run(mutant, snapshot, Path(tmp) / "copy")
             killed += dead
             fate = f"killed by {by}" if dead else "SURVIVED"
             print(f"{mutant[0]:45s} {fate} ({time.perf_counter() - clock:.0f} s)", flush=True)
