@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tigrid.check.verify import check_limits, verify_plan
+from tigrid.check.verify import check_samples, verify_plan
 from tigrid.errors import ScenarioError
 from tigrid.model.geometry import Route, path_of
 from tigrid.model.plan import Samples
@@ -166,7 +166,7 @@ def test_verify_catches_jerk_and_acceleration_jumps():
     s = np.concatenate([[0.0], np.cumsum(v[:-1] * h + 0.5 * a[:-1] * h**2)])
     xy = path_of(spec).position(s)
     samples = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, np.zeros_like(t))
-    found = [v.kind for v in check_limits(spec, samples)]
+    found = [v.kind for v in check_samples(spec, samples, 1.0)]
     assert "j_max" in found
     # Constant jerk samples consistent with the model pass the consistency check.
     j = np.full_like(t, 1.0)
@@ -175,9 +175,9 @@ def test_verify_catches_jerk_and_acceleration_jumps():
     s = 10.0 * t + t**3 / 6
     xy = path_of(spec).position(s)
     good = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, j)
-    assert "samples" not in [v.kind for v in check_limits(spec, good)]
+    assert "samples" not in [v.kind for v in check_samples(spec, good, 1.0)]
     bad = Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, 2 * j)
-    assert "samples" in [v.kind for v in check_limits(spec, bad)]
+    assert "samples" in [v.kind for v in check_samples(spec, bad, 1.0)]
 
 
 def test_speed_between_samples_is_checked_in_continuous_time():
@@ -189,7 +189,7 @@ def test_speed_between_samples_is_checked_in_continuous_time():
     v, a, j = np.array([10.0, 10.0]), np.array([3.0, -3.0]), np.array([-6.0, 0.0])
     s = np.array([0.0, 10.0 + 1.5 - 1.0])
     xy = path_of(spec).position(s)
-    found = check_limits(spec, Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, j))
+    found = check_samples(spec, Samples(t, s, v, a, xy[:, 0], xy[:, 1], None, j), 1.0)
     assert "v_max" in [f.kind for f in found]
 
 

@@ -402,3 +402,17 @@ def test_head_on_grazing_contact_between_samples(depth):
         "start": [200.0 - 0.005 * 40.0, offset], "path": [{"line": [-100.0, offset]}]})
     plan = plan_of(sc, {"robot": profile_samples(sc["object"][0], [])})
     assert ("collision" in kinds(sc, plan)) == (depth > 0)
+
+
+@pytest.mark.parametrize("depth", [-1e-6, 1e-6])
+def test_grazing_contact_far_from_any_sample(depth):
+    # Samples 0.1 s apart, closing at 60 units/s: the meeting (t = 2.05) lies midway
+    # between two samples 3 units away on either side, where the sampled clearance is 1.1;
+    # only the Lipschitz bound, at full strength, sends the bisection to the overlap.
+    offset = 4.0 - depth
+    sc = scenario_dict(robot(v_max=30.0), {
+        "name": "crossing", "radius": 2.0, "speed": 50.0, "start_time": 0.0,
+        "start": [123.0, offset], "path": [{"line": [-100.0, offset]}]},
+        sample_dt=0.1, control_cycle=0.1)
+    plan = plan_of(sc, {"robot": profile_samples(sc["object"][0], [], 0.1, 0.1)})
+    assert ("collision" in kinds(sc, plan)) == (depth > 0)

@@ -8,9 +8,11 @@ infeasible object, 130 interrupted (``tigrid batch``: what finished is written).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -19,7 +21,7 @@ import pandas as pd
 from tigrid._version import __version__
 from tigrid.check.conflicts import Conflict, nominal_conflicts
 from tigrid.errors import PlanFileError, ScenarioError
-from tigrid.files import check_writable, write_atomic
+from tigrid.files import check_output_dir, check_writable, write_atomic
 from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
 from tigrid.model.settings import ProfileKind
@@ -27,6 +29,7 @@ from tigrid.model.settings import ProfileKind
 EXIT_VIOLATION = 1
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
 EXIT_INTERRUPTED = 130
 
 
@@ -35,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except KeyboardInterrupt:
+        # Outputs are written by rename: an interrupted run leaves nothing half written.
+        print("tigrid: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         # The reader (e.g. `| head`) went away: nothing is wrong with the input.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -356,10 +363,17 @@ def _load(args: argparse.Namespace) -> Scenario:
             raise ScenarioError(f"--param {text}: one value per key here (sweeps are for "
                                 f"tigrid batch)")
         values[param.key] = param.values[0]
-    return load_variant(args.scenario, values)
+    scenario = load_variant(args.scenario, values)
+    if getattr(args, "max_cells", None) is not None:
+        scenario = dataclasses.replace(scenario, planning=scenario.planning.override(
+            "--max-cells", max_cells=args.max_cells))
+    return scenario
 
 
 def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--max-cells", type=_positive_float, metavar="N",
+                        help="size budget: the most STG cells (and cells / 10 samples) one "
+                             "run may build (default: [planning] max_cells, 2e7)")
     parser.add_argument("--arch", help="Taichi backend: cpu (default), cuda, vulkan, metal, gpu")
     parser.add_argument("--threads", type=int, help="CPU threads (default: all cores)")
 
@@ -471,7 +485,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     scenario = _load(args)
     _configure_runtime(args.arch, args.threads)
-    out_dir = args.output or os.path.join("reports", scenario.name)
+    out_dir = args.output if args.output is not None else os.path.join(
+        "reports", report_slug(scenario.name))
+    check_output_dir(out_dir, ("index.html",) if args.plan else ("index.html", "plan.json"))
     result = pipeline.run(scenario, plan_file=args.plan)
     _warn_fallback()
     shown = result.plan
@@ -482,6 +498,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
         written.insert(0, ("plan", path.parent / "plan.json"))
     _print_plan(shown, written)
     return EXIT_INFEASIBLE if shown.infeasible else 0
+
+
+def report_slug(name: str) -> str:
+    """The default report folder's name for a scenario ``name``: letters, digits, ``.``,
+    ``_`` and ``-`` only (runs of anything else become one ``-``), never empty, never
+    ``.`` or ``..``, so ``reports/<slug>`` always lies inside ``reports/``."""
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.")
+    return slug or "scenario"
 
 
 def _cmd_export(args: argparse.Namespace) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -15,8 +16,8 @@ def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
     temporary file is removed and ``path`` is left as it was. The file gets the usual
     permissions (0666 less the umask), not the temporary file's private 0600.
     """
-    path = Path(path)
     check_writable(path)
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -24,6 +25,7 @@ def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
+        check_writable(path)  # again: something may have appeared there meanwhile
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -31,7 +33,24 @@ def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
 
 
 def check_writable(path: str | os.PathLike) -> None:
-    """Raise a one-line ``OSError`` naming ``path`` unless a file can be written there."""
+    """Raise a one-line ``OSError`` naming ``path`` unless a regular file can be written there.
+
+    tigrid writes only regular files, by rename: an existing path that is a symbolic link
+    (to anything), a directory, a device (``/dev/null`` included), a FIFO or a socket is
+    refused, never replaced or written through; so are an empty path and a missing or
+    read-only directory.
+    """
+    if not os.fspath(path):
+        raise OSError("cannot write: the output path is empty")
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:
+        raise OSError(f"{path}: cannot write: {exc.strerror}") from None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise OSError(f"{path}: cannot write: it exists and is {_kind(mode)}; tigrid writes "
+                      f"only regular files and never replaces anything else")
     parent = Path(path).parent
     if not parent.is_dir():
         raise OSError(f"{path}: cannot write: directory {str(parent)!r} does not exist")
@@ -50,3 +69,32 @@ def read_limited(path: str | os.PathLike, limit: int) -> bytes:
     if len(data) > limit:
         raise OSError(f"larger than the limit of {limit / 2**20:g} MiB for this kind of file")
     return data
+
+
+def check_output_dir(path: str | os.PathLike, names: tuple[str, ...]) -> None:
+    """Raise a one-line ``OSError`` unless the files ``names`` can be written in directory
+    ``path`` (which may not exist yet: its nearest existing ancestor must be writable)."""
+    if not os.fspath(path):
+        raise OSError("cannot write: the output directory is empty")
+    folder = Path(path)
+    if os.path.lexists(folder) and not folder.is_dir():
+        raise OSError(f"{folder}: cannot write: it exists and is not a directory")
+    if folder.is_dir():
+        for name in names:
+            check_writable(folder / name)
+        return
+    ancestor = folder.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not (ancestor.is_dir() and os.access(ancestor, os.W_OK | os.X_OK)):
+        raise OSError(f"{folder}: cannot create: {str(ancestor)!r} is not a writable "
+                      f"directory")
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a directory"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"

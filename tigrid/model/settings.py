@@ -23,7 +23,7 @@ from tigrid.tolerances import COUNT
 DEFAULT_CELLS = 400
 # The largest grid (cells) or sample array (samples x SAMPLE_CELLS) one run may build by
 # default: some 20 bytes per cell in each of a few arrays, well within a laptop's memory.
-MAX_CELLS = 20_000_000
+MAX_CELLS = 2e7
 # A plan file's sample holds about ten numbers: it counts as this many cells.
 SAMPLE_CELLS = 10
 # The plan file's word for a ds or horizon that tigrid chose per object.

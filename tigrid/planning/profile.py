@@ -167,8 +167,9 @@ def samples(profile: Profile, path: Route, start_time: float,
     # take the polynomial of the cycle that follows it; samples past the last full cycle
     # belong to the last (possibly shorter or longer) one.
     n = np.append(np.minimum(i // per_cycle, cycles - 1), cycles - 1)
-    t = np.append(start_time + i * sample_dt, profile.arrival)
-    tau = np.append((i - n[:-1] * per_cycle) * sample_dt, profile.arrival - profile.t[-2])
+    tau_end = _arrival_in_last_cycle(profile)
+    t = np.append(start_time + i * sample_dt, profile.t[-2] + tau_end)
+    tau = np.append((i - n[:-1] * per_cycle) * sample_dt, tau_end)
     a0, j = profile.a[n], profile.jerk[n]
     s = profile.s[n] + tau * (profile.v[n] + tau * (0.5 * a0 + tau * j / 6.0))
     v = profile.v[n] + tau * (a0 + 0.5 * j * tau)
@@ -176,6 +177,21 @@ def samples(profile: Profile, path: Route, start_time: float,
     s[-1] = profile.s_end
     xy = path.position(s)
     return Samples(t, s, v, a, xy[..., 0], xy[..., 1], path.heading(s), j)
+
+
+def _arrival_in_last_cycle(profile: Profile) -> float:
+    """When, from the last cycle's start, its polynomial reaches ``s_end``: the profile's
+    arrival sharpened by Newton steps to rounding, so that the last sample (at ``s_end``)
+    follows from the one before it as the verifier requires."""
+    k = profile.a.size - 1
+    s0, v0, a0, j = profile.s[k], profile.v[k], profile.a[k], profile.jerk[k]
+    tau = profile.arrival - profile.t[-2]
+    for _ in range(3):
+        speed = v0 + tau * (a0 + 0.5 * j * tau)
+        if not speed > 0:
+            break
+        tau -= (s0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)) - profile.s_end) / speed
+    return float(tau)
 
 
 def crossing(distance: float, v: float, a: float, cycle: float) -> float:

@@ -1,0 +1,180 @@
+"""Absurd inputs and hostile outputs (issue 10): size guards, extremes, output paths that
+are not regular files, SIGINT, and report folders inside reports/."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tigrid.cli import main, report_slug
+
+ROBOT = """name = "x"
+[planning]
+{planning}
+[[object]]
+name = "r"
+controllable = true
+priority = 1
+radius = {radius}
+speed = {speed}
+v_max = {v_max}
+a_max = 5.0
+start = [0.0, 0.0]
+path = [{{ line = {end}{arrive} }}]
+[[object]]
+name = "o"
+radius = 1.0
+speed = {obstacle_speed}
+start = [{ox}, 50.0]
+path = [{{ line = [{ox}, -50.0] }}]
+"""
+
+
+def scenario(tmp_path, **changes):
+    values = dict(planning="", radius="2.0", speed="10.0", v_max="20.0", end="[100.0, 0.0]",
+                  arrive="", obstacle_speed="10.0", ox="50.0")
+    values.update(changes)
+    path = tmp_path / "s.toml"
+    path.write_text(ROBOT.format(**values))
+    return path
+
+
+def one_line_error(capsys, *words):
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("tigrid: error: "), err
+    for word in words:
+        assert word in err, err
+    return err
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"planning": "ds = 1e-6"}, ["max_cells = 2e+07", "ds >="]),
+    ({"planning": "horizon = 1e9"}, ["horizon <=", "max_cells >="]),
+    ({"arrive": ", arrive = 1e9"}, ["horizon (default: twice the desired arrival", "<="]),
+    ({"planning": "sample_dt = 1e-9\ncontrol_cycle = 1e-9"}, ["sample_dt >="]),
+    ({"radius": "1e-300"}, ["ds (default", ">="]),
+    ({"obstacle_speed": "1e-12"}, ["key 'speed'", "travel time"]),
+    ({"speed": "1e308", "v_max": "1e308"}, ["key 'speed'", "within"]),
+    ({"end": "[1e308, 0.0]"}, ["key 'path[0].line'", "within"]),
+    ({"ox": "1" + "0" * 400}, ["key 'start'", "beyond floating-point range"]),
+])
+def test_absurd_sizes_are_refused_before_any_work(changes, words, tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(scenario(tmp_path, **changes)), "-o", str(out)]) == 2
+    one_line_error(capsys, "s.toml", *words)
+    assert not out.exists()
+
+
+def test_max_cells_can_be_raised(tmp_path, capsys):
+    path = scenario(tmp_path, planning="ds = 1.0\nmax_cells = 1.5e4")
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(path), "-o", str(out)]) == 2
+    err = one_line_error(capsys, "its STG", "max_cells = 1.5e+04", "max_cells >= ")
+    assert not out.exists()
+    assert main(["plan", str(path), "-o", str(out), "--max-cells", "1e5"]) == 0, err
+    assert out.exists()
+
+
+def test_a_far_slow_obstacle_does_not_stretch_the_default_horizon(tmp_path):
+    from tigrid.model.geometry import nominal_motion
+    from tigrid.model.scenario import load_scenario
+    from tigrid.planning.stg import object_grid
+
+    near = load_scenario(scenario(tmp_path))
+    far = load_scenario(scenario(tmp_path, ox="1000.0", obstacle_speed="0.1"))
+    grids = [object_grid(s.planning, s.object("r"), [nominal_motion(s.object("o"))])
+             for s in (near, far)]
+    assert grids[1].horizon == pytest.approx(20.0)  # 2 L / v0: the obstacle is ignored
+    assert grids[0].horizon == pytest.approx(20.0)
+    crossing_late = load_scenario(scenario(tmp_path, obstacle_speed="0.1"))
+    grid = object_grid(crossing_late.planning, crossing_late.object("r"),
+                       [nominal_motion(crossing_late.object("o"))])
+    assert grid.horizon == pytest.approx(1000.0 + 10.0)  # waits for one that crosses
+
+
+@pytest.mark.parametrize("text", ["a = " + "[" * 5000 + "]" * 5000, "x" * (2 << 20)])
+def test_pathological_scenario_files(text, tmp_path, capsys):
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["check", str(tmp_path / "s.toml")]) == 2
+    one_line_error(capsys, "s.toml")
+
+
+def test_endless_input_is_refused(capsys):
+    assert main(["check", "/dev/zero"]) == 2
+    one_line_error(capsys, "/dev/zero", "larger than the limit")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink", "dangling symlink", "directory", "empty"])
+def test_outputs_that_are_not_regular_files_are_refused_before_planning(kind, tmp_path,
+                                                                          scenarios_dir, capsys):
+    target = tmp_path / "plan.json"
+    real = tmp_path / "real.json"
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "symlink":
+        real.write_text("keep")
+        target.symlink_to(real)
+    elif kind == "dangling symlink":
+        target.symlink_to(tmp_path / "nowhere.json")
+    elif kind == "directory":
+        target.mkdir()
+    else:
+        target = ""
+    clock = time.perf_counter()
+    code = main(["plan", str(scenarios_dir / "paper_example2.toml"), "-o", str(target)])
+    assert code == 2
+    one_line_error(capsys, "cannot write")
+    assert time.perf_counter() - clock < 30  # refused at once, not after planning
+    if kind == "symlink":
+        assert target.is_symlink() and real.read_text() == "keep"
+    if kind == "fifo":
+        import stat
+        assert stat.S_ISFIFO(os.lstat(target).st_mode)
+    if kind == "dangling symlink":
+        assert target.is_symlink() and not (tmp_path / "nowhere.json").exists()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_report_output_folder_checks_come_first(tmp_path, scenarios_dir, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["report", str(scenarios_dir / "paper_example2.toml"), "-o",
+                 str(blocker)]) == 2
+    one_line_error(capsys, "not a directory")
+    folder = tmp_path / "out"
+    folder.mkdir()
+    os.mkfifo(folder / "index.html")
+    assert main(["report", str(scenarios_dir / "paper_example2.toml"), "-o",
+                 str(folder)]) == 2
+    one_line_error(capsys, "index.html", "FIFO")
+
+
+@pytest.mark.parametrize("name, slug", [("paper-example-2", "paper-example-2"),
+                                        ("../../x", "x"), ("/etc/passwd", "etc-passwd"),
+                                        ("..", "scenario"), ("a b<!--c", "a-b---c"),
+                                        ("", "scenario")])
+def test_report_folder_is_a_slug_inside_reports(name, slug):
+    assert report_slug(name) == slug
+    assert os.path.dirname(os.path.normpath(os.path.join("reports", report_slug(name)))) \
+        == "reports"
+
+
+def test_sigint_exits_130_with_one_line_and_nothing_written(tmp_path, scenarios_dir):
+    out = tmp_path / "plan.json"
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    run = subprocess.Popen([sys.executable, "-m", "tigrid", "plan",
+                            str(scenarios_dir / "crowded.toml"), "-o", str(out)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           cwd=tmp_path, env=env)
+    time.sleep(3.0)
+    run.send_signal(signal.SIGINT)
+    stdout, stderr = run.communicate(timeout=120)
+    if run.returncode == 3 or run.returncode == 0:
+        pytest.skip("the plan finished before the signal")
+    assert run.returncode == 130, stderr
+    lines = [line for line in stderr.splitlines() if not line.startswith("[Taichi]")]
+    assert lines == ["tigrid: interrupted"]
+    assert list(tmp_path.iterdir()) == []
