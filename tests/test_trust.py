@@ -178,3 +178,36 @@ def test_sigint_exits_130_with_one_line_and_nothing_written(tmp_path, scenarios_
     lines = [line for line in stderr.splitlines() if not line.startswith("[Taichi]")]
     assert lines == ["tigrid: interrupted"]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_report_is_inert_to_hostile_names(tmp_path, capsys):
+    import re
+
+    hostile = "r</script><!--<script>alert(1)//"
+    text = ROBOT.format(planning="ds = 1.0", radius="2.0", speed="10.0", v_max="20.0",
+                        end="[100.0, 0.0]", arrive="", obstacle_speed="10.0", ox="50.0")
+    text = text.replace('name = "r"', f'name = "{hostile}"').replace(
+        'name = "x"', 'name = "../../<!--x"')
+    (tmp_path / "s.toml").write_text(text)
+    out = tmp_path / "out"
+    assert main(["report", str(tmp_path / "s.toml"), "-o", str(out)]) in (0, 3)
+    capsys.readouterr()
+    page = (out / "index.html").read_text()
+    # Every script element ends where it should: no name opens, closes or comments one.
+    scripts = re.findall(r"<script[^>]*>(.*?)</script>", page, flags=re.S)
+    assert page.count("<script") == page.count("</script>") == len(scripts)
+    for body in scripts:
+        assert "<!--" not in body and "<script" not in body.lower()
+    assert "alert(1)" in page  # the name is shown, as text
+
+
+def test_the_default_report_folder_stays_inside_reports(tmp_path, monkeypatch, capsys):
+    text = ROBOT.format(planning="ds = 1.0", radius="2.0", speed="10.0", v_max="20.0",
+                        end="[100.0, 0.0]", arrive="", obstacle_speed="10.0", ox="50.0")
+    (tmp_path / "work").mkdir()
+    (tmp_path / "work" / "s.toml").write_text(text.replace('name = "x"', 'name = "../../escaped"'))
+    monkeypatch.chdir(tmp_path / "work")
+    assert main(["report", "s.toml"]) in (0, 3)
+    capsys.readouterr()
+    assert (tmp_path / "work" / "reports" / "escaped" / "index.html").exists()
+    assert not (tmp_path / "escaped").exists()

@@ -543,7 +543,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         raise ScenarioError("tigrid batch: no scenarios (give files, directories or "
                             "--generate FAMILY)")
     files = batch.scenario_files(args.inputs)
-    check_writable(args.output)
+    check_output_dir(args.output, ())
     if args.generate:
         from tigrid.study.families import FAMILIES, write_family
 
@@ -639,7 +639,7 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     if args.family not in FAMILIES:
         raise ScenarioError(f"--family: unknown family {args.family!r}; known: "
                             f"{', '.join(FAMILIES)}")
-    check_writable(args.output)
+    check_output_dir(args.output, ())
     os.makedirs(args.output, exist_ok=True)
     files = write_family(args.family, args.seed, args.count,
                          os.path.join(args.output, "scenarios"))

@@ -41,7 +41,7 @@ import pandas as pd
 
 from tigrid._version import __version__
 from tigrid.errors import ScenarioError
-from tigrid.files import check_writable, write_atomic
+from tigrid.files import check_output_dir, write_atomic
 from tigrid.model import overrides
 from tigrid.model.plan import Plan, Status
 from tigrid.model.scenario import Scenario, parse_scenario, read_toml
@@ -489,7 +489,7 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
         The command line, shown on the page.
     """
     out = Path(out_dir)
-    check_writable(out)
+    check_output_dir(out, ())
     out.mkdir(parents=True, exist_ok=True)
     if keep_plans:
         (out / "plans").mkdir(exist_ok=True)
