@@ -46,14 +46,19 @@ CONTACT = 1e-9
 # are computed from each other in floating point).
 LIMIT_RTOL = 1e-9
 
+# The optimal profile's re-integrated end meets its leg's end within this, relative to
+# the leg's length (planning.optimal: the QP's own accuracy; the verifier's check of the
+# samples is SAMPLE_EPS below).
+SAMPLE_RTOL = 1e-6
+
 # A plan file's samples match the scenario (start, goal, path, s and v consistent with
-# constant acceleration from one sample to the next) within this many units of rounding
-# of the step itself: SAMPLE_ULPS * eps * (the sum of the magnitudes of the step's terms
-# and of its times times the speeds they multiply); see check.verify.step_tolerance. Plan
-# files carry full double precision (json.dumps does); rounding that a step's own
-# arithmetic cannot explain is a jump, never noise. The planner's own samples stay
-# within one such unit.
-SAMPLE_ULPS = 64
+# constant acceleration or jerk from one sample to the next) within this much relative
+# rounding of the step itself, 64 units of double rounding: SAMPLE_EPS * (the sum of the
+# magnitudes of the step's terms, and of its times times the rates they multiply); see
+# check.verify.step_tolerance. Plan files carry full double precision (json.dumps does);
+# what a step's own arithmetic cannot explain is a jump, never noise. The planner's own
+# samples stay within one unit.
+SAMPLE_EPS = 64 * 2.220446049250313e-16
 
 # A route's bounding box is grown by this, relative to its coordinates and length, so that
 # the broad phase never drops a pair that rounding puts on the box's edge.

@@ -31,9 +31,8 @@ from tigrid.errors import PlanFileError
 from tigrid.model.geometry import Motion, NominalMotion, PiecewiseMotion, nominal_motion, path_of
 from tigrid.model.plan import ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Scenario
-from tigrid.tolerances import CONTACT, LIMIT_RTOL, SAMPLE_ULPS
+from tigrid.tolerances import CONTACT, LIMIT_RTOL, SAMPLE_EPS
 
-_EPS = float(np.finfo(float).eps)
 _BISECTIONS = 60
 _MAX_POINTS = 4_000_000
 # The first grid of an encounter: at most this many samples (bisection does the rest).
@@ -183,10 +182,10 @@ def object_motion(obj: ObjectSpec, samples: Samples | None,
 def step_tolerance(*magnitudes: np.ndarray) -> np.ndarray:
     """The floating-point tolerance of a quantity computed from terms of these sizes.
 
-    ``SAMPLE_ULPS * eps * sum(|term|)``: rounding in any sum of the terms, or in the
-    times they were computed from, is a few ulps of the largest one.
+    ``SAMPLE_EPS * sum(|term|)`` (64 units of double rounding): rounding in any sum of
+    the terms, or in the times they were computed from, is a few units of the largest one.
     """
-    return SAMPLE_ULPS * _EPS * sum(np.abs(m) for m in magnitudes)
+    return SAMPLE_EPS * sum(np.abs(m) for m in magnitudes)
 
 
 def check_samples(obj: ObjectSpec, samples: Samples, sample_dt: float) -> list[Violation]:
