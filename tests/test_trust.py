@@ -211,3 +211,103 @@ def test_the_default_report_folder_stays_inside_reports(tmp_path, monkeypatch, c
     capsys.readouterr()
     assert (tmp_path / "work" / "reports" / "escaped" / "index.html").exists()
     assert not (tmp_path / "escaped").exists()
+
+
+# ----------------------------------------------------------------------------- fuzzing
+
+from conftest import SEED  # noqa: E402
+from hypothesis import HealthCheck, given, seed, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+                    lambda inner: st.lists(inner, max_size=3)
+                    | st.dictionaries(st.text(max_size=5), inner, max_size=3), max_leaves=8)
+
+
+def _paths(node, prefix=()):
+    """Every (path, value) in a JSON-like tree."""
+    yield prefix, node
+    items = node.items() if isinstance(node, dict) else enumerate(node) \
+        if isinstance(node, list) else ()
+    for key, value in items:
+        yield from _paths(value, prefix + (key,))
+
+
+def _replace(node, path, value):
+    if not path:
+        return value
+    node[path[0]] = _replace(node[path[0]], path[1:], value)
+    return node
+
+
+@pytest.fixture(scope="module")
+def good_plan(tmp_path_factory):
+    import json
+
+    from oracle import plan_of, profile_samples
+    sc = {"name": "t", "planning": {}, "object": [
+        {"name": "robot", "controllable": True, "priority": 1, "radius": 2.0, "speed": 10.0,
+         "v_max": 20.0, "a_max": 5.0, "start": [0.0, 0.0], "path": [{"line": [30.0, 0.0]}]},
+        {"name": "far", "radius": 1.0, "speed": 10.0, "start": [0.0, 50.0],
+         "path": [{"line": [30.0, 50.0]}]}]}
+    folder = tmp_path_factory.mktemp("fuzz")
+    from test_verify import write_toml
+    write_toml(folder / "s.toml", sc)
+    plan = plan_of(sc, {"robot": profile_samples(sc["object"][0], [])})
+    (folder / "p.json").write_text(json.dumps(plan))
+    return folder, sc, plan
+
+
+@seed(SEED)
+@settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data())
+def test_fuzzed_plan_files_never_crash(good_plan, data, capsys):
+    import copy
+    import json
+
+    folder, _, plan = good_plan
+    plan = copy.deepcopy(plan)
+    paths = [p for p, _ in _paths(plan) if len(p) < 5 or p[-2] != "samples"][:400]
+    for _ in range(data.draw(st.integers(1, 3))):
+        path = data.draw(st.sampled_from(paths))
+        try:
+            plan = _replace(plan, path, data.draw(JSON))
+        except (KeyError, IndexError, TypeError):
+            pass
+    text = json.dumps(plan, allow_nan=True)
+    (folder / "f.json").write_text(text)
+    code = main(["verify", str(folder / "s.toml"), str(folder / "f.json")])
+    out = capsys.readouterr()
+    assert code in (0, 1, 2)
+    if code == 2:
+        assert out.err.count("\n") == 1 and out.err.startswith("tigrid: error: ")
+
+
+@seed(SEED)
+@settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data())
+def test_fuzzed_scenario_files_never_crash(good_plan, data, capsys, tmp_path_factory):
+    import copy
+
+    from test_verify import write_toml
+    folder, sc, _ = good_plan
+    sc = copy.deepcopy(sc)
+    scalars = st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.floats() \
+        | st.text(max_size=4)
+    for _ in range(data.draw(st.integers(1, 3))):
+        obj = data.draw(st.sampled_from(sc["object"]))
+        key = data.draw(st.sampled_from(sorted(obj) + ["extra"]))
+        value = data.draw(scalars | st.lists(scalars, max_size=3))
+        if value is None:
+            obj.pop(key, None)
+        else:
+            obj[key] = value
+    try:
+        write_toml(folder / "g.toml", sc)
+    except (AttributeError, TypeError, ValueError):
+        return  # not expressible in this writer's TOML
+    code = main(["check", str(folder / "g.toml")])
+    out = capsys.readouterr()
+    assert code in (0, 2)
+    if code == 2:
+        assert out.err.count("\n") == 1 and out.err.startswith("tigrid: error: ")
