@@ -406,13 +406,14 @@ def test_head_on_grazing_contact_between_samples(depth):
 
 @pytest.mark.parametrize("depth", [-1e-6, 1e-6])
 def test_grazing_contact_far_from_any_sample(depth):
-    # Samples 0.1 s apart, closing at 60 units/s: the meeting (t = 2.05) lies midway
-    # between two samples 3 units away on either side, where the sampled clearance is 1.1;
-    # only the Lipschitz bound, at full strength, sends the bisection to the overlap.
+    # Samples 0.1 s apart, closing at 60 units/s: the meeting (t = 2.0537) lies between
+    # two samples 3.2 and 2.8 units away, where the sampled clearance is about 1, and off
+    # the dense grid around the sampled minimum; only the Lipschitz bound, at full
+    # strength, sends the bisection to the overlap (it lasts 1e-4 s).
     offset = 4.0 - depth
     sc = scenario_dict(robot(v_max=30.0), {
         "name": "crossing", "radius": 2.0, "speed": 50.0, "start_time": 0.0,
-        "start": [123.0, offset], "path": [{"line": [-100.0, offset]}]},
+        "start": [123.222, offset], "path": [{"line": [-100.0, offset]}]},
         sample_dt=0.1, control_cycle=0.1)
     plan = plan_of(sc, {"robot": profile_samples(sc["object"][0], [], 0.1, 0.1)})
     assert ("collision" in kinds(sc, plan)) == (depth > 0)
