@@ -58,8 +58,12 @@ def motions(draw, name):
     while s[-1] < route.length:
         acc = draw(st.floats(-2, 2))
         acc = max(acc, 1.0 - v[-1])
-        # The last interval ends where the path does, so that the samples have no jump.
+        # The last interval ends where the path does, so that the samples have no jump
+        # (a remainder too short for a new knot time is absorbed by the last knot).
         rest = route.length - s[-1]
+        if rest <= 1e-9 * route.length:
+            s[-1] = route.length
+            break
         if v[-1] + 0.5 * acc < rest:
             tau, s_next = 1.0, s[-1] + v[-1] + 0.5 * acc
         else:
