@@ -417,3 +417,43 @@ def test_grazing_contact_far_from_any_sample(depth):
         sample_dt=0.1, control_cycle=0.1)
     plan = plan_of(sc, {"robot": profile_samples(sc["object"][0], [], 0.1, 0.1)})
     assert ("collision" in kinds(sc, plan)) == (depth > 0)
+
+
+def test_a_lie_about_the_last_speed_is_a_samples_violation(safe):
+    sc, plan = safe
+    plan, s, _ = edit(plan)
+    s["v"][-1] += 1e-3  # no later sample depends on it: only the v check sees it
+    assert kinds(sc, plan) == {"samples"}
+
+
+def test_a_consistent_motion_at_another_start_speed(safe):
+    sc, plan = safe
+    slower = dict(sc["object"][0], speed=9.0)
+    plan = plan_of(sc, {"robot": profile_samples(slower, [0.0] * 5)})
+    assert "start" in kinds(sc, plan)
+
+
+def test_an_exact_endless_contact_is_never_proven_clear():
+    from tigrid.check.verify import encounter
+    from tigrid.model.geometry import NominalMotion, Route
+    from tigrid.model.scenario import Line
+
+    a = NominalMotion(Route((0.0, 0.0), [Line((50.0, 0.0))]), 2.0, "a", 5.0, 0.0)
+    b = NominalMotion(Route((0.0, 4.0), [Line((50.0, 4.0))]), 2.0, "b", 5.0, 0.0)
+    hit = encounter(a, b, 0.01)
+    assert not hit.safe and not hit.proven
+
+
+def test_a_jump_at_a_knot_cannot_hide_an_overlap():
+    # The motion runs into the obstacle and jumps back at the next knot: both knots are
+    # 10 away, so without the jump in the bound one coarse interval looks clear.
+    from tigrid.check.verify import encounter
+    from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route
+    from tigrid.model.scenario import Line
+
+    route = Route((0.0, 0.0), [Line((100.0, 0.0))])
+    jumping = PiecewiseMotion(route, 1.0, "a", [0.0, 1.0], [0.0, 0.0], [10.0, 10.0],
+                              [0.0, 0.0])
+    assert jumping.jump == pytest.approx(10.0)
+    parked = NominalMotion(Route((10.0, 0.0), [Line((10.0, 1e-3))]), 1.0, "b", 1e-3, 0.0)
+    assert not encounter(jumping, parked, 10.0).safe
