@@ -246,7 +246,7 @@ def object_grid(settings: Settings, obj: ObjectSpec, obstacles: Sequence[Motion]
         t_last=max((o.t_end for o in obstacles if relevant(obj, o)), default=obj.start_time))
 
 
-# Points per route when testing whether two routes come near each other.
+# At most this many points per route when testing whether two routes come near each other.
 _ROUTE_POINTS = 2000
 
 
@@ -254,9 +254,10 @@ def relevant(obj: ObjectSpec, other: Motion) -> bool:
     """Whether ``other``'s disk, anywhere on its route, can come within reach of ``obj``'s
     disk anywhere on its path (conservative: True when in doubt).
 
-    Both routes are sampled at most ``h`` apart along their length; every point of a route
-    is within ``h / 2`` of a sample, so two routes whose samples stay more than
-    ``R_i + R_j + (h_i + h_j) / 2`` apart never come within ``R_i + R_j``.
+    Both routes are sampled at most ``h`` apart along their length, with ``h`` about
+    ``R_i + R_j`` (finer costs time and only sharpens a test that may say True anyway);
+    every point of a route is within ``h / 2`` of a sample, so two routes whose samples
+    stay more than ``R_i + R_j + (h_i + h_j) / 2`` apart never come within ``R_i + R_j``.
     """
     path = path_of(obj)
     reach = obj.radius + other.radius
@@ -264,14 +265,14 @@ def relevant(obj: ObjectSpec, other: Motion) -> bool:
         return False
     points, spacing = [], []
     for route in (path, other.path):
-        n = _ROUTE_POINTS
+        n = int(min(max(math.ceil(route.length / reach) + 1, 2), _ROUTE_POINTS))
         points.append(route.position(np.linspace(0.0, route.length, n)))
         spacing.append(route.length / (n - 1))
     mine, theirs = points
-    closest = np.inf
-    for chunk in np.array_split(mine, 8):
-        closest = min(closest, float(np.min(np.hypot(chunk[:, None, 0] - theirs[None, :, 0],
-                                                     chunk[:, None, 1] - theirs[None, :, 1]))))
+    step = max(1, _CHUNK_ELEMENTS // theirs.shape[0])
+    closest = min(float(np.min(np.hypot(mine[r:r + step, None, 0] - theirs[None, :, 0],
+                                        mine[r:r + step, None, 1] - theirs[None, :, 1])))
+                  for r in range(0, mine.shape[0], step))
     return closest - 0.5 * sum(spacing) < reach
 
 
