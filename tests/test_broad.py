@@ -48,7 +48,9 @@ def routes(draw):
 def motions(draw, name):
     route = draw(routes())
     radius = draw(st.floats(0.5, 5))
-    t0 = draw(st.floats(0, 10))
+    # No subnormal start times: once Taichi has started, the process may flush subnormals
+    # to zero (seen as a start time of 2.2e-309 compared with 0.0 late in the full suite).
+    t0 = draw(st.floats(0, 10, allow_subnormal=False))
     after = draw(st.sampled_from(AfterGoal))
     speed = draw(st.floats(2, 12))
     if draw(st.booleans()):
@@ -166,3 +168,17 @@ def test_a_motion_is_in_a_box_only_within_its_box_times(motion, x, y, w, h):
     p = motion.position(t)
     inside = np.all((p >= box[:2]) & (p <= box[2:]), axis=1)
     assert np.all((t[inside] >= t_lo) & (t[inside] <= t_hi))
+
+
+def test_a_jump_over_an_obstacle_keeps_the_pair():
+    # The samples jump from s = 10 to s = 30 at a knot, over an obstacle parked at s = 20:
+    # every sampled distance is 10 or more, so only the jump in the bound keeps the pair
+    # (the mutant that leaves jumps out of the broad phase drops it).
+    route = Route((0.0, 0.0), [Line((100.0, 0.0))])
+    jumping = PiecewiseMotion(route, 1.0, "a", [0.0, 1.0, 2.0], [0.0, 5.0, 30.0],
+                              [5.0, 5.0, 5.0], [0.0, 0.0, 0.0])
+    assert jumping.jump == pytest.approx(20.0)
+    still = PiecewiseMotion(Route((20.0, 0.0), [Line((20.0, 10.0))]), 1.0, "b",
+                            [0.0, 2.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    (found,) = broad.windows(jumping, [still], np.array([1e-3]))
+    assert not found.empty

@@ -253,6 +253,31 @@ def test_close_to_scikit_fmm(seed):
     assert np.abs(T[reached] - ref[reached]).max() <= 0.5 / speed[speed > 0].min() + 1e-9
 
 
+@pytest.mark.parametrize("solver", ["relax", "fmm"])
+@pytest.mark.parametrize("spacing", [(1.0, 0.5), (0.4, 1.3)])
+@pytest.mark.parametrize("seed", [3, 4])
+def test_close_to_scikit_fmm_with_varying_speed_and_anisotropic_spacing(seed, spacing, solver):
+    # Issue 10: the comparison above had uniform speed only. With speed in [0.5, 2] and
+    # unequal spacings the same argument holds (a monotone scheme that commutes with
+    # adding a constant differs nowhere by more than its start values): scikit-fmm's
+    # first values lie within one cell's travel, max(h) / speed, of ours.
+    skfmm = pytest.importorskip("skfmm")
+    speed, source = random_map(SQUARE, seed, blocked=0.1, varying=True)
+    T = solve(speed, source, spacing, solver=solver)
+    phi = np.ones(SQUARE)
+    phi[source] = -1
+    ref = np.ma.filled(skfmm.travel_time(phi, np.ma.MaskedArray(speed, speed == 0),
+                                         dx=list(spacing), order=1), np.inf)
+    reached = np.isfinite(T) & np.isfinite(ref)
+    assert reached.mean() > 0.5
+    bound = max(spacing) / speed[speed > 0].min()
+    assert np.abs(T[reached] - ref[reached]).max() <= bound + 1e-9
+    # The bound is tight enough to notice the spacing read along the wrong axes.
+    swapped = solve(speed, source, spacing[::-1], solver=solver)
+    both = reached & np.isfinite(swapped)
+    assert np.abs(swapped[both] - ref[both]).max() > bound
+
+
 # -- errors --------------------------------------------------------------------------------
 
 GOOD = np.ones((5, 6))

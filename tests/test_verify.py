@@ -457,3 +457,23 @@ def test_a_jump_at_a_knot_cannot_hide_an_overlap():
     assert jumping.jump == pytest.approx(10.0)
     parked = NominalMotion(Route((10.0, 0.0), [Line((10.0, 1e-3))]), 1.0, "b", 1e-3, 0.0)
     assert not encounter(jumping, parked, 10.0).safe
+
+
+def test_a_clearance_smaller_than_a_jump_is_never_proven():
+    # A jump of 1e-6 at a knot (within a plan's rounding, say) and an obstacle 2e-7 clear
+    # of the path where the jump happens: what lies inside the jump is not sampled, so the
+    # encounter may not be called proven (the mutant that leaves jumps out of the bound
+    # calls it safe).
+    from tigrid.check.verify import encounter
+    from tigrid.model.geometry import PiecewiseMotion, Route
+    from tigrid.model.scenario import Line
+
+    route = Route((0.0, 0.0), [Line((100.0, 0.0))])
+    jumping = PiecewiseMotion(route, 1.0, "a", [0.0, 1.0, 2.0, 3.0],
+                              [0.0, 10.0, 20.0 + 1e-6, 30.0 + 1e-6], [10.0] * 4, [0.0] * 4)
+    assert jumping.jump == pytest.approx(1e-6, rel=1e-3)
+    still = PiecewiseMotion(Route((20.0, 2.0 + 2e-7), [Line((20.0, 10.0))]), 1.0, "b",
+                            [0.0, 3.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
+    hit = encounter(jumping, still, 0.01)
+    assert 0 < hit.clearance < jumping.jump
+    assert not hit.proven and not hit.safe

@@ -39,7 +39,6 @@ from tigrid.pipeline import STAGE_LABELS, Difference, Run, ordered_stages
 from tigrid.report import figures
 from tigrid.report.timeline import (
     Actor,
-    ClosestMark,
     ConflictMark,
     frame_times,
     timeline_data,
@@ -95,8 +94,7 @@ def collect(result: Run) -> dict[str, Any]:
                     _path_points(spec), motions[spec.name]) for spec in scenario.objects]
     frames = frame_times(actors)
     conflicts = _conflict_marks(result.conflicts)
-    closest = [ClosestMark(c.object, c.other, c.clearance, c.t, c.x, c.y, c.other_x, c.other_y)
-               for c in result.closest.values()]
+    closest = list(result.closest.values())
     collisions = _collisions(result)
 
     sections, markers = [], []
@@ -124,8 +122,7 @@ def collect(result: Run) -> dict[str, Any]:
         near = result.closest.get(spec.name)
         section.clearance_uri = figures.clearance_figure(
             _clearance_curves(scenario, spec, motions, colours), units=units,
-            closest=None if near is None else figures.Closest(near.other, near.clearance,
-                                                              near.t, near.x, near.y))
+            closest=near)
         sections.append(section)
 
     checked = [obj for obj in plan.objects if obj.status in (Status.PLANNED, Status.UNCHANGED)]

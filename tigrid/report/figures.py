@@ -24,6 +24,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from tigrid.model.plan import Samples
+from tigrid.pipeline import Closest
 from tigrid.planning.stg import STG
 from tigrid.units import Units
 
@@ -345,18 +346,6 @@ def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float
     ax_v.set_title(title + (f" ({profile} profile)" if profile else ""))
     fig.tight_layout()
     return to_data_uri(fig)
-
-
-@dataclass(frozen=True)
-class Closest:
-    """The point of minimum clearance to annotate: ``clearance`` to ``other`` at ``t``,
-    the object then at ``(x, y)``."""
-
-    other: str
-    clearance: float
-    t: float
-    x: float
-    y: float
 
 
 def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]], *,

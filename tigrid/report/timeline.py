@@ -14,6 +14,7 @@ from html import escape
 import numpy as np
 
 from tigrid.model.geometry import Motion
+from tigrid.pipeline import Closest
 from tigrid.tolerances import SAME_TIME
 from tigrid.units import Units
 
@@ -30,21 +31,6 @@ class Actor:
     colour: str
     path_xy: np.ndarray          # (n, 2) points along the path
     motion: Motion               # the plan's motion (samples), for the timeline
-
-
-@dataclass(frozen=True)
-class ClosestMark:
-    """A controllable object's closest approach in the plan: clearance to ``other`` at
-    ``t``, the two centres then at ``(x, y)`` and ``(other_x, other_y)``."""
-
-    object: str
-    other: str
-    clearance: float
-    t: float
-    x: float
-    y: float
-    other_x: float
-    other_y: float
 
 
 @dataclass(frozen=True)
@@ -130,7 +116,7 @@ def _area(a, b) -> float:
 
 
 def workspace_svg(actors: list[Actor], conflicts: list[ConflictMark],
-                  closest: list[ClosestMark], units: Units) -> str:
+                  closest: list[Closest], units: Units) -> str:
     """Inline SVG of the workspace: paths, disks to scale, starts, goals, nominal conflict
     points and each controllable object's point of minimum clearance in the plan.
 
