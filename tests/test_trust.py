@@ -104,7 +104,27 @@ def test_pathological_scenario_files(text, tmp_path, capsys):
 
 def test_endless_input_is_refused(capsys):
     assert main(["check", "/dev/zero"]) == 2
-    one_line_error(capsys, "/dev/zero", "larger than the limit")
+    one_line_error(capsys, "/dev/zero", "not a regular file (a character device)")
+
+
+def test_a_large_scenario_file_is_refused(tmp_path, capsys):
+    (tmp_path / "s.toml").write_text("# " + "x" * (2 << 20) + "\nname = 'x'\n")
+    assert main(["check", str(tmp_path / "s.toml")]) == 2
+    one_line_error(capsys, "s.toml", "larger than the limit")
+
+
+@pytest.mark.parametrize("command", ["check", "verify"])
+def test_a_fifo_as_input_is_refused_without_blocking(command, tmp_path, scenarios_dir):
+    # Opening a FIFO blocks until a writer comes: the input must be refused before that.
+    fifo = tmp_path / "in.fifo"
+    os.mkfifo(fifo)
+    args = [str(fifo)] if command == "check" else [
+        str(scenarios_dir / "paper_example2.toml"), str(fifo)]
+    done = subprocess.run([sys.executable, "-m", "tigrid", command, *args],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "in.fifo" in done.stderr and "not a regular file (a FIFO)" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("kind", ["fifo", "symlink", "dangling symlink", "directory", "empty"])

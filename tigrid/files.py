@@ -61,9 +61,13 @@ def check_writable(path: str | os.PathLike) -> None:
 def read_limited(path: str | os.PathLike, limit: int) -> bytes:
     """The bytes of the file at ``path``; an ``OSError`` when it holds more than ``limit``.
 
-    At most ``limit + 1`` bytes are read, so an endless file (``/dev/zero``, a FIFO that
-    never closes its writer) cannot exhaust memory.
+    Only a regular file (or a link to one) is read: a FIFO would block until a writer
+    comes, and a device such as ``/dev/zero`` never ends. At most ``limit + 1`` bytes are
+    read, so a file that grows while it is read cannot exhaust memory either.
     """
+    mode = os.stat(path).st_mode
+    if not stat.S_ISREG(mode):
+        raise OSError(f"not a regular file ({_kind(mode)})")
     with open(path, "rb") as handle:
         data = handle.read(limit + 1)
     if len(data) > limit:
