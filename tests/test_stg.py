@@ -7,7 +7,7 @@ import pytest
 
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route, nominal_motion
-from tigrid.model.scenario import AfterGoal, Arc, Line, Regions, load_scenario
+from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, Regions, load_scenario
 from tigrid.model.settings import ObjectGrid, Settings
 from tigrid.planning.stg import build_stg, object_stg
 
@@ -255,3 +255,35 @@ def test_bundled_scenarios_build(scenarios_dir):
         for obj in sc.controllable():
             stg = object_stg(sc, obj.name)
             assert stg.s[-1] == pytest.approx(Route(obj.start, obj.path).length)
+
+
+def test_relevant_never_drops_a_route_that_comes_near():
+    # The default horizon ignores obstacles whose route never comes near the path
+    # (planning.stg.relevant, refined by halving the sampling): judged here by sampling
+    # both routes 2000 times, on random lines and arcs placed to pass close.
+    from tigrid.planning.stg import relevant
+
+    rng = np.random.default_rng(7)
+    kept = dropped = 0
+    for _ in range(150):
+        start = tuple(rng.uniform(0, 50, 2))
+        path = [Line(tuple(rng.uniform(0, 50, 2)))]
+        if rng.random() < 0.5:
+            path.append(Arc(tuple(rng.uniform(0, 50, 2)), float(rng.uniform(-270, 270))))
+        obj = ObjectSpec(name="r", controllable=True, priority=1,
+                         radius=float(rng.uniform(0.2, 3)), speed=1.0, start_time=0.0,
+                         v_max=2.0, v_min=0.0, a_max=1.0, start=start, path=tuple(path))
+        other = NominalMotion(Route(tuple(rng.uniform(0, 50, 2)),
+                                    [Line(tuple(rng.uniform(0, 50, 2)))]),
+                              float(rng.uniform(0.2, 3)), "o", 1.0, 0.0)
+        mine = Route(obj.start, obj.path)
+        a = mine.position(np.linspace(0, mine.length, 2000))
+        b = other.path.position(np.linspace(0, other.path.length, 2000))
+        closest = min(float(np.min(np.hypot(a[k:k + 500, None, 0] - b[None, :, 0],
+                                            a[k:k + 500, None, 1] - b[None, :, 1])))
+                      for k in range(0, 2000, 500))
+        near = closest < obj.radius + other.radius
+        assert relevant(obj, other) or not near
+        kept += near
+        dropped += not relevant(obj, other)
+    assert kept > 10 and dropped > 10  # both cases occur

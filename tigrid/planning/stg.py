@@ -8,6 +8,7 @@ cell ``[s_k - ds/2, s_k + ds/2] x [t_m - dt/2, t_m + dt/2]``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -246,7 +247,9 @@ def object_grid(settings: Settings, obj: ObjectSpec, obstacles: Sequence[Motion]
         t_last=max((o.t_end for o in obstacles if relevant(obj, o)), default=obj.start_time))
 
 
-# At most this many points per route when testing whether two routes come near each other.
+# Points per route when testing whether two routes come near each other: the first
+# sampling, and the most (the finest spacing wanted is about R_i + R_j).
+_ROUTE_POINTS_FIRST = 17
 _ROUTE_POINTS = 2000
 
 
@@ -254,26 +257,38 @@ def relevant(obj: ObjectSpec, other: Motion) -> bool:
     """Whether ``other``'s disk, anywhere on its route, can come within reach of ``obj``'s
     disk anywhere on its path (conservative: True when in doubt).
 
-    Both routes are sampled at most ``h`` apart along their length, with ``h`` about
-    ``R_i + R_j`` (finer costs time and only sharpens a test that may say True anyway);
-    every point of a route is within ``h / 2`` of a sample, so two routes whose samples
-    stay more than ``R_i + R_j + (h_i + h_j) / 2`` apart never come within ``R_i + R_j``.
+    Both routes are sampled ``h`` apart along their length; every point of a route is
+    within ``h / 2`` of a sample, so two routes whose samples stay more than
+    ``R_i + R_j + (h_i + h_j) / 2`` apart never come within ``R_i + R_j``, and two
+    samples closer than ``R_i + R_j`` settle it the other way. Between the two the
+    spacing is halved, down to about ``R_i + R_j``. Depends on the routes and radii only,
+    so each pair is worked out once per process.
     """
-    path = path_of(obj)
-    reach = obj.radius + other.radius
-    if box_gap(path.box, other.path.box) >= reach:
+    return _routes_near(obj.start, obj.path, obj.radius,
+                        other.path.start, other.path.segments, other.radius)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _routes_near(start_a, segments_a, radius_a, start_b, segments_b, radius_b) -> bool:
+    a, b = Route(start_a, segments_a), Route(start_b, segments_b)
+    reach = radius_a + radius_b
+    if box_gap(a.box, b.box) >= reach:
         return False
-    points, spacing = [], []
-    for route in (path, other.path):
-        n = int(min(max(math.ceil(route.length / reach) + 1, 2), _ROUTE_POINTS))
-        points.append(route.position(np.linspace(0.0, route.length, n)))
-        spacing.append(route.length / (n - 1))
-    mine, theirs = points
-    step = max(1, _CHUNK_ELEMENTS // theirs.shape[0])
-    closest = min(float(np.min(np.hypot(mine[r:r + step, None, 0] - theirs[None, :, 0],
-                                        mine[r:r + step, None, 1] - theirs[None, :, 1])))
-                  for r in range(0, mine.shape[0], step))
-    return closest - 0.5 * sum(spacing) < reach
+    finest = [int(min(max(math.ceil(r.length / reach) + 1, 2), _ROUTE_POINTS)) for r in (a, b)]
+    n = [min(_ROUTE_POINTS_FIRST, m) for m in finest]
+    while True:
+        mine = a.position(np.linspace(0.0, a.length, n[0]))
+        theirs = b.position(np.linspace(0.0, b.length, n[1]))
+        step = max(1, _CHUNK_ELEMENTS // theirs.shape[0])
+        closest = min(float(np.min(np.hypot(mine[k:k + step, None, 0] - theirs[None, :, 0],
+                                            mine[k:k + step, None, 1] - theirs[None, :, 1])))
+                      for k in range(0, mine.shape[0], step))
+        slack = 0.5 * (a.length / (n[0] - 1) + b.length / (n[1] - 1))
+        if closest - slack >= reach:
+            return False
+        if closest < reach or n == finest:
+            return True
+        n = [min(2 * k - 1, m) for k, m in zip(n, finest, strict=True)]
 
 
 def object_stg(scenario: Scenario, name: str, *, n_s: int | None = None,
