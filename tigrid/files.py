@@ -58,6 +58,24 @@ def check_writable(path: str | os.PathLike) -> None:
         raise OSError(f"{path}: cannot write: directory {str(parent)!r} is not writable")
 
 
+def read_text(path: str | os.PathLike, limit: int, what: str) -> str:
+    """The UTF-8 text of the input file at ``path`` (:func:`read_limited`).
+
+    Raises
+    ------
+    ValueError
+        One line without the file name (the caller's error class adds it): the file cannot
+        be read as ``what`` (missing, not a regular file, over ``limit`` bytes) or is not
+        UTF-8.
+    """
+    try:
+        return read_limited(path, limit).decode("utf-8")
+    except OSError as exc:
+        raise ValueError(f"cannot read {what}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
 def read_limited(path: str | os.PathLike, limit: int) -> bytes:
     """The bytes of the file at ``path``; an ``OSError`` when it holds more than ``limit``.
 

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from tigrid.errors import PlanFileError
-from tigrid.files import read_limited, write_atomic
+from tigrid.files import read_text, write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
 from tigrid.units import LENGTHS, Units
 
@@ -303,12 +303,9 @@ def load_plan(path: str | os.PathLike) -> Plan:
     """
     source = str(path)
     try:
-        text = read_limited(path, MAX_PLAN_BYTES).decode("utf-8")
-    except OSError as exc:
-        raise PlanFileError(f"{source}: cannot read plan file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise PlanFileError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
-            from None
+        text = read_text(path, MAX_PLAN_BYTES, "plan file")
+    except ValueError as exc:
+        raise PlanFileError(f"{source}: {exc}") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

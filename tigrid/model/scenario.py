@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from tigrid.errors import ScenarioError, describe
-from tigrid.files import read_limited
+from tigrid.files import read_text
 from tigrid.model.settings import AfterGoal, Objective, Regions, Settings, Solver
 from tigrid.tolerances import SAME_POINT
 from tigrid.units import LENGTHS, Units
@@ -144,12 +144,9 @@ def read_toml(path: str | Path) -> dict:
     """
     source = str(path)
     try:
-        text = read_limited(path, MAX_SCENARIO_BYTES).decode("utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{source}: cannot read scenario: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        message = f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})"
-        raise ScenarioError(message) from None
+        text = read_text(path, MAX_SCENARIO_BYTES, "scenario")
+    except ValueError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
