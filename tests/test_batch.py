@@ -217,6 +217,25 @@ def test_scheduler_started_outside(tmp_path):
                 proc.kill()
 
 
+def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
+    """bench batch: one process (with the same result files), plain processes, the batch."""
+    files = [_copy(tmp_path, f"m{k}.toml") for k in range(2)]
+    tasks = batch.expand(files, [])
+    numbers = batch.measure_engine(tasks, 2, tmp_path / "out")
+    assert numbers["tasks"] == 2 and numbers["workers"] == 2
+    for key in ("sequential_s", "ceiling_s", "batch_s", "planning_s", "ceiling_planning_s",
+                "batch_planning_s"):
+        assert numbers[key] > 0, key
+    assert numbers["speedup"] == numbers["sequential_s"] / numbers["batch_s"]
+    assert numbers["ceiling_speedup"] == numbers["sequential_s"] / numbers["ceiling_s"]
+    # The reference wrote what the batch writes, for the same tasks.
+    seq = pq.read_table(tmp_path / "out" / "sequential" / "results.parquet").to_pandas()
+    ran = pq.read_table(tmp_path / "out" / "results.parquet").to_pandas()
+    keys = ["task", "object", "status", "arrival"]
+    pd.testing.assert_frame_equal(seq[keys].sort_values(keys).reset_index(drop=True),
+                                  ran[keys].sort_values(keys).reset_index(drop=True))
+
+
 def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(

@@ -647,12 +647,17 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     print(harness.load_line())
     numbers = batch.measure_engine(tasks, args.workers, args.output)
     print(harness.load_line("end"))
-    print(f"{numbers['tasks']} {args.family} tasks; one process: {numbers['sequential_s']:.1f} s;"
-          f" LocalCluster of {numbers['workers']} workers: {numbers['batch_s']:.1f} s "
-          f"(start-up {numbers['startup_s']:.1f} s); speed-up {numbers['speedup']:.2f}x")
-    print(f"tasks alone (first submission to last result): {numbers['tasks_s']:.1f} s, "
-          f"speed-up {numbers['tasks_speedup']:.2f}x; planning on the workers "
-          f"{numbers['planning_s']:.1f} s in all; engine overhead "
+    n = numbers["tasks"]
+    print(f"{n} {args.family} tasks on {numbers['workers']} workers (wall time, speed-up over "
+          f"one process, sum of the tasks' own times):")
+    print(f"  one process, result files included: {numbers['sequential_s']:.1f} s; "
+          f"tasks {numbers['planning_s']:.1f} s")
+    print(f"  plain processes, no engine (the machine's ceiling): {numbers['ceiling_s']:.1f} s, "
+          f"{numbers['ceiling_speedup']:.2f}x; tasks {numbers['ceiling_planning_s']:.1f} s")
+    print(f"  LocalCluster, end to end: {numbers['batch_s']:.1f} s, {numbers['speedup']:.2f}x "
+          f"(start-up {numbers['startup_s']:.1f} s); tasks {numbers['batch_planning_s']:.1f} s")
+    print(f"  LocalCluster, first submission to last result: {numbers['tasks_s']:.1f} s, "
+          f"{numbers['tasks_speedup']:.2f}x; engine overhead "
           f"{numbers['overhead_per_task_s'] * 1e3:.0f} ms per task")
     return 0
 

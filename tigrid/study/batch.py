@@ -692,29 +692,44 @@ class Progress:
 
 def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLike,
                    threads: int | None = None) -> dict[str, float]:
-    """Time ``tasks`` one after the other in this process, then as a batch on a new
-    ``LocalCluster`` of ``workers`` processes (a benchmark; nothing asserts on it).
+    """Time ``tasks`` three ways (a benchmark; nothing asserts on it).
+
+    1. *One process*: one after the other in this process, then the same result files
+       as a batch writes (in ``out_dir/sequential``): what a user gets without an engine.
+    2. *Plain processes* (the machine's ceiling): ``workers`` fresh processes without
+       any engine, each planning its share of the tasks (every ``workers``-th one) and
+       Taichi's start-up; no result files. Two busy processes on two cores do not run
+       as fast as one alone (shared caches, memory, a virtual machine's host): this is
+       the most a pool of processes gets here.
+    3. *Batch*: :func:`open_cluster` and :func:`run_batch` end to end on a new
+       ``LocalCluster`` of ``workers`` processes (cluster start, Taichi on every worker,
+       the tasks, the result files, the cluster's stop).
 
     Returns
     -------
     dict
-        ``sequential_s``: the loop in this process, Taichi's start-up included;
-        ``batch_s``: :func:`open_cluster` and :func:`run_batch` end to end (cluster
-        start, Taichi on every worker, the tasks, the result files, the cluster's stop);
-        ``speedup``: their ratio; ``startup_s``: the cluster start with Taichi ready on
-        every worker; ``tasks_s``: from the first submission to the last result;
-        ``tasks_speedup``: ``sequential_s / tasks_s``; ``planning_s``: the sum of the
-        tasks' times on the workers; ``overhead_per_task_s``: worker time spent on
-        anything but planning, per task, ``(workers * tasks_s - planning_s) / tasks``.
+        ``sequential_s``, ``ceiling_s``, ``batch_s`` (wall times of 1-3);
+        ``speedup`` = ``sequential_s / batch_s``; ``ceiling_speedup`` =
+        ``sequential_s / ceiling_s``; ``startup_s``: the cluster start with Taichi ready
+        on every worker; ``tasks_s``: first submission to last result;
+        ``tasks_speedup``: ``sequential_s / tasks_s``; ``planning_s``,
+        ``ceiling_planning_s``, ``batch_planning_s``: the sum of the tasks' own times in
+        1-3 (their growth from 1 is what running side by side costs each task);
+        ``overhead_per_task_s``: worker time spent on anything but planning, per task,
+        ``(workers * tasks_s - batch_planning_s) / tasks``.
     """
     from tigrid import runtime
 
     if threads:
         runtime.configure(threads=threads)
-    clock = time.perf_counter()
-    run_sequential(tasks)
-    sequential = time.perf_counter() - clock
     out = Path(out_dir)
+    clock = time.perf_counter()
+    records = run_sequential(tasks)
+    (out / "sequential").mkdir(parents=True, exist_ok=True)
+    write_outputs(out / "sequential", tasks, {r["task"]: r for r in records})
+    sequential = time.perf_counter() - clock
+    planning = float(sum(r["task_s"] for r in records))
+    ceiling, ceiling_planning = _plain_processes(tasks, workers, threads or 1)
     journal = out / JOURNAL
     journal.unlink(missing_ok=True)  # every task runs
     clock = time.perf_counter()
@@ -723,12 +738,35 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         startup = time.perf_counter() - clock
         result = run_batch(tasks, out, client)
     batch = time.perf_counter() - clock
-    records = list(Journal(out).read().values())
-    planning = float(sum(r["task_s"] for r in records))
+    batch_planning = float(sum(r["task_s"] for r in Journal(out).read().values()))
     if result.failed:
         raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
     return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
-            "batch_s": batch, "speedup": sequential / batch, "startup_s": startup,
+            "ceiling_s": ceiling, "batch_s": batch, "speedup": sequential / batch,
+            "ceiling_speedup": sequential / ceiling, "startup_s": startup,
             "tasks_s": result.tasks_s, "tasks_speedup": sequential / result.tasks_s,
-            "planning_s": planning,
-            "overhead_per_task_s": (workers * result.tasks_s - planning) / len(tasks)}
+            "planning_s": planning, "ceiling_planning_s": ceiling_planning,
+            "batch_planning_s": batch_planning,
+            "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks)}
+
+
+def _plain_processes(tasks: Sequence[Task], workers: int, threads: int) -> tuple[float, float]:
+    """Wall time of ``workers`` fresh processes planning every ``workers``-th task each
+    (Taichi's start-up included), and the sum of the task times."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # fresh processes, as Dask starts them
+    shares = [list(tasks[k::workers]) for k in range(workers)]
+    clock = time.perf_counter()
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        times = list(pool.map(_plan_share, shares, [threads] * workers))
+    return time.perf_counter() - clock, float(sum(map(sum, times)))
+
+
+def _plan_share(tasks: Sequence[Task], threads: int) -> list[float]:
+    """In a plain worker process: Taichi on ``threads`` threads, then the tasks' times."""
+    from tigrid import runtime
+
+    runtime.configure(threads=threads)
+    runtime.ensure_init()
+    return [record["task_s"] for record in run_sequential(tasks)]
