@@ -287,3 +287,42 @@ def test_relevant_never_drops_a_route_that_comes_near():
         kept += near
         dropped += not relevant(obj, other)
     assert kept > 10 and dropped > 10  # both cases occur
+
+
+def test_relevant_many_gives_the_answers_of_relevant():
+    # relevant_many decides lines by their exact distance and samples only the doubtful
+    # pairs: the answers must be relevant()'s, also for routes placed just around the
+    # thresholds (R_i + R_j, and R_i + R_j plus the finest sampling's slack).
+    from tigrid.planning.stg import relevant, relevant_many
+
+    rng = np.random.default_rng(11)
+    kept = total = 0
+    for _ in range(40):
+        start = tuple(rng.uniform(0, 50, 2))
+        path = [Line(tuple(rng.uniform(0, 50, 2)))]
+        if rng.random() < 0.3:
+            path.append(Arc(tuple(rng.uniform(0, 50, 2)), float(rng.uniform(-270, 270))))
+        elif rng.random() < 0.5:
+            path.append(Line(tuple(rng.uniform(0, 50, 2))))
+        obj = ObjectSpec(name="r", controllable=True, priority=1,
+                         radius=float(rng.uniform(0.2, 3)), speed=1.0, start_time=0.0,
+                         v_max=2.0, v_min=0.0, a_max=1.0, start=start, path=tuple(path))
+        others = []
+        for _ in range(30):
+            # A parallel copy of the path's first line, offset by about the thresholds.
+            radius = float(rng.uniform(0.2, 3))
+            direction = np.subtract(path[0].end, start) / np.hypot(*np.subtract(path[0].end,
+                                                                                 start))
+            normal = np.array([-direction[1], direction[0]])
+            offset = (obj.radius + radius) * float(rng.choice([0.999, 1.0, 1.001, 1.3, 1.6]))
+            a = np.add(start, offset * normal) + rng.uniform(-5, 5) * direction
+            b = np.add(path[0].end, offset * normal) + rng.uniform(-5, 5) * direction
+            if rng.random() < 0.5:
+                a, b = tuple(rng.uniform(0, 50, 2)), tuple(rng.uniform(0, 50, 2))
+            others.append(NominalMotion(Route(tuple(map(float, a)), [Line(tuple(map(float, b)))]),
+                                        radius, "o", 1.0, 0.0))
+        got = relevant_many(obj, others)
+        assert got.tolist() == [relevant(obj, o) for o in others]
+        kept += int(got.sum())
+        total += got.size
+    assert 0.2 * total < kept < 0.8 * total  # both answers occur

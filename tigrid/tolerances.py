@@ -64,6 +64,11 @@ SAMPLE_EPS = 64 * 2.220446049250313e-16
 # the broad phase never drops a pair that rounding puts on the box's edge.
 BOX_RTOL = 1e-9
 
+# The exact distance of two polylines, computed in floating point, decides whether their
+# objects can come near (planning.stg.relevant_many) only when it is further than this,
+# relative to their coordinates and lengths, from a threshold; closer, sampling decides.
+ROUTE_RTOL = 1e-9
+
 # The optimal profile's bounds are tightened by this fraction of their scale, so that a QP
 # solution accurate to the solver's tolerance (~1e-8 relative) still meets the exact
 # bounds after its accelerations are re-integrated.

@@ -66,6 +66,8 @@ class Route:
         corners = np.array(corners, dtype=float)
         self.box = np.concatenate([corners.min(axis=0), corners.max(axis=0)])
         self._lines_only = not np.any(self._turn)
+        # A path of lines only is the polyline through these points.
+        self.vertices = np.vstack([self._p0, self.end]) if self._lines_only else None
         self.segment_ends = np.cumsum(lengths)
         self._segment_starts = self.segment_ends - lengths
         self.length = float(self.segment_ends[-1])

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.check.broad import box_gap, box_times
+from tigrid.check.broad import box_gap, box_gaps, box_times
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
 from tigrid.model.settings import ObjectGrid, Settings
-from tigrid.tolerances import COUNT, PARALLEL
+from tigrid.tolerances import COUNT, PARALLEL, ROUTE_RTOL
 
 # Distance matrices are built this many elements at a time (rows x present columns).
 _CHUNK_ELEMENTS = 1 << 21
@@ -230,21 +230,29 @@ def _unit(angle: float) -> np.ndarray:
     return np.array([math.cos(angle), math.sin(angle)])
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> float:
-    """z component of u x v for 2-D vectors."""
-    return float(u[0] * v[1] - u[1] * v[0])
+def _cross(u: np.ndarray, v: np.ndarray) -> float | np.ndarray:
+    """z component of u x v for 2-D vectors (arrays: along the last axis)."""
+    if np.ndim(u) == 1 and np.ndim(v) == 1:
+        return float(u[0] * v[1] - u[1] * v[0])
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
 def object_grid(settings: Settings, obj: ObjectSpec, obstacles: Sequence[Motion]) -> ObjectGrid:
     """The resolution of ``obj``'s STG among ``obstacles`` (:meth:`Settings.grid`).
 
     The default horizon waits only for the obstacles that can come near the path at all
-    (:func:`relevant`): one far away, however slow, does not stretch it.
+    (:func:`relevant`): one far away, however slow, does not stretch it. A given horizon
+    waits for none, so then nothing is asked.
     """
+    t_last = obj.start_time
+    if not settings.horizon:
+        near = relevant_many(obj, obstacles)
+        t_last = max((o.t_end for o, keep in zip(obstacles, near, strict=True) if keep),
+                     default=obj.start_time)
     return settings.grid(
         length=path_of(obj).length, speed=obj.speed, start_time=obj.start_time,
         desired=desired_arrival(obj), min_radius=min([obj.radius] + [o.radius for o in obstacles]),
-        t_last=max((o.t_end for o in obstacles if relevant(obj, o)), default=obj.start_time))
+        t_last=t_last)
 
 
 # Points per route when testing whether two routes come near each other: the first
@@ -266,6 +274,69 @@ def relevant(obj: ObjectSpec, other: Motion) -> bool:
     """
     return _routes_near(obj.start, obj.path, obj.radius,
                         other.path.start, other.path.segments, other.radius)
+
+
+def relevant_many(obj: ObjectSpec, others: Sequence[Motion]) -> np.ndarray:
+    """:func:`relevant` of ``obj`` with each of ``others``, as a bool array: the same answers.
+
+    Two routes of lines only are decided by their exact distance ``d``, all pairs at once:
+    ``d < R_i + R_j`` is a True of :func:`relevant` (its samples are never more than its
+    slack further apart than ``d``), and ``d`` beyond ``R_i + R_j`` plus the slack of its
+    finest sampling a False (its samples are never closer than ``d``). Only a pair in
+    between (within :data:`tigrid.tolerances.ROUTE_RTOL` of either), or one with an arc, is
+    sampled.
+    """
+    out = np.zeros(len(others), dtype=bool)
+    if not others:
+        return out
+    path = path_of(obj)
+    reach = obj.radius + np.array([o.radius for o in others])
+    gap = box_gaps(path.box, np.array([o.path.box for o in others]).reshape(-1, 4))
+    exact = np.full(len(others), np.nan)
+    lines = [k for k in np.flatnonzero(gap < reach) if others[k].path.vertices is not None]
+    if path.vertices is not None and lines:
+        exact[lines] = _polyline_distances(path.vertices,
+                                           [others[k].path.vertices for k in lines])
+    lengths = np.array([o.path.length for o in others])
+    scale = 1.0 + lengths + path.length + np.maximum(np.abs(path.box).max(), np.abs(
+        np.array([o.path.box for o in others])).max(axis=1))
+    tol = ROUTE_RTOL * scale
+    slack = 0.5 * (_finest_spacing(path.length, reach) + _finest_spacing(lengths, reach))
+    out[exact < reach - tol] = True
+    doubt = (gap < reach) & ~(exact < reach - tol) & ~(exact >= reach + slack + tol)
+    for k in np.flatnonzero(doubt):
+        out[k] = relevant(obj, others[k])
+    return out
+
+
+def _finest_spacing(length, reach):
+    """The spacing of the finest sampling of a route in :func:`_routes_near`."""
+    n = np.minimum(np.maximum(np.ceil(length / reach) + 1, 2), _ROUTE_POINTS).astype(int)
+    return length / (n - 1)
+
+
+def _polyline_distances(mine: np.ndarray, theirs: list[np.ndarray]) -> np.ndarray:
+    """The distance of the polyline through ``mine`` (points, shape (n, 2)) to each of
+    ``theirs``, exactly (up to rounding)."""
+    q = np.concatenate([v[:-1] for v in theirs])
+    q1 = np.concatenate([v[1:] for v in theirs])
+    starts = np.cumsum([0] + [len(v) - 1 for v in theirs[:-1]])
+    p, p1 = mine[:-1, None, :], mine[1:, None, :]
+    q, q1 = q[None], q1[None]
+    d = np.minimum(np.minimum(_point_segment(p, q, q1), _point_segment(p1, q, q1)),
+                   np.minimum(_point_segment(q, p, p1), _point_segment(q1, p, p1)))
+    crossing = ((_cross(p1 - p, q - p) * _cross(p1 - p, q1 - p) < 0)
+                & (_cross(q1 - q, p - q) * _cross(q1 - q, p1 - q) < 0))
+    d = np.where(crossing, 0.0, d).min(axis=0)
+    return np.minimum.reduceat(d, starts)
+
+
+def _point_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points ``x`` to segments ``a``-``b`` (broadcast, trailing axis 2)."""
+    ab = b - a
+    u = np.clip(((x - a) * ab).sum(axis=-1) / (ab * ab).sum(axis=-1), 0.0, 1.0)
+    off = x - (a + u[..., None] * ab)
+    return np.hypot(off[..., 0], off[..., 1])
 
 
 @functools.lru_cache(maxsize=1 << 16)

@@ -4,7 +4,9 @@ For each robot count N the fleet family (:func:`tigrid.study.families.fleet`) gi
 robots and ``obstacles_per_robot`` x N obstacles of the chosen density from one seed. The
 smallest fleet is planned once first, untimed (Taichi start-up and JIT compilation); then
 every fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`), and
-the medians are reported per planner stage, per robot and per interacting pair. The
+the medians are reported per planner stage, per robot and per interacting pair. A grid
+shape met for the first time in a timed plan compiles its solver there: that is the
+plan's ``warmup_s``, shown apart and not counted in ``plan_s`` and ``total_s``. The
 interacting pairs (``pairs``) are every robot with every object it must avoid, as a
 brute-force planner processes them; ``near_pairs`` are those whose nominal motions the
 broad phase keeps (:func:`tigrid.check.broad.window` with margin R_i + R_j), the pairs
@@ -36,7 +38,7 @@ SEED = 1
 STAGE_COLUMNS = tuple(s for s in STAGES if s not in ("warmup_s", "total_s"))
 COLUMNS = ("robots", "obstacles", "density", "pairs", "near_pairs", "planned", "unchanged",
            "infeasible",
-           *STAGE_COLUMNS, "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
+           *STAGE_COLUMNS, "warmup_s", "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
            "ms_per_pair", "spread_s", "repeats")
 
 
@@ -78,7 +80,8 @@ def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int 
                 progress(f"{density} fleet, {n} robots, run {k + 1}/{repeats}")
             clock = time.perf_counter()
             result = plan(scenario, profile=profile).plan
-            planned_s = time.perf_counter() - clock
+            # Compiling the solvers for a grid shape met first here is warm-up, not planning.
+            planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
             clock = time.perf_counter()
             violations = verify_plan(scenario, result)
             verify_s = time.perf_counter() - clock
@@ -97,7 +100,8 @@ def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int 
                "infeasible": statuses.count(Status.INFEASIBLE)}
         for stage in STAGE_COLUMNS:
             row[stage] = statistics.median(r.timings[stage] for r, _, _ in runs)
-        row |= {"plan_s": statistics.median(p for _, p, _ in runs),
+        row |= {"warmup_s": statistics.median(r.timings["warmup_s"] for r, _, _ in runs),
+                "plan_s": statistics.median(p for _, p, _ in runs),
                 "verify_plan_s": statistics.median(v for _, _, v in runs),
                 "total_s": total, "ms_per_robot": 1e3 * total / n,
                 "ms_per_pair": 1e3 * total / pairs if pairs else float("nan"),
