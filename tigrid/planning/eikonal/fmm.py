@@ -91,10 +91,12 @@ class FMMSolver(GridSolver):
         src: ti.types.ndarray(dtype=ti.i32, ndim=1),
         hx: ti.f64,
         hy: ti.f64,
+        s: ti.f64,
+        c1: ti.f64,
+        c2: ti.f64,
     ):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            s, c1, c2 = root_constants(hx, hy)
             size = 0
             for k in range(si.shape[0]):
                 c = (si[k] + 1) * self.W + sj[k] + 1
@@ -138,5 +140,6 @@ class FMMSolver(GridSolver):
     def solve(self, problem: Problem) -> int:
         """March until the band is empty; returns the heap pops."""
         self.load(problem)
-        self._march(problem.seed_i, problem.seed_j, problem.seed_src, problem.hx, problem.hy)
+        self._march(problem.seed_i, problem.seed_j, problem.seed_src, problem.hx, problem.hy,
+                    *root_constants(problem.hx, problem.hy))
         return int(self.pops[None])

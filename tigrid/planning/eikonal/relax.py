@@ -41,9 +41,15 @@ import numpy as np
 import taichi as ti
 
 from tigrid import runtime
-from tigrid.planning.eikonal._common import GridSolver, Problem, godunov_update, root_constants
+from tigrid.planning.eikonal._common import (
+    GridSolver,
+    Problem,
+    godunov_update,
+    root_constants,
+    smaller,
+)
 
-TILE = 32
+TILE = 32  # at most 32: a tile's changed rows and columns are bits of a 32-bit mask
 # The dataflow schedules blocks of GROUP x GROUP tiles (relaxed one tile after the other):
 # its queue costs several atomics per block, on cache lines both workers touch. Measured
 # at 2048^2 on 2 threads: GROUP 1 -> 106/88 ms (random/paper2), 2 -> 82/70, 4 -> 67/63.
@@ -64,6 +70,8 @@ class RelaxSolver(GridSolver):
 
     def __init__(self, shape: tuple[int, int], tile: int = TILE, group: int = GROUP):
         super().__init__(shape)
+        if not 1 <= tile <= 32:
+            raise ValueError(f"tile must be between 1 and 32 cells, got {tile}")
         self.tile = tile
         self.group = group
         self.nI = -(-self.n // tile)
@@ -105,57 +113,55 @@ class RelaxSolver(GridSolver):
     # -- one tile ----------------------------------------------------------------------------
 
     @ti.func
-    def _relax_cell(self, i, j, i_lo, i_hi, j_lo, j_hi, hx, hy, s, c1, c2):
-        a = ti.min(self.T[i - 1, j], self.T[i + 1, j])
-        b = ti.min(self.T[i, j - 1], self.T[i, j + 1])
-        t = godunov_update(a, b, self.h[i, j], hx, hy, s, c1, c2)
-        flags = 0
-        if t < self.T[i, j]:
-            self.T[i, j] = t
-            flags = 1
-            if i == i_lo:
-                flags |= 2
-            if i == i_hi:
-                flags |= 4
-            if j == j_lo:
-                flags |= 8
-            if j == j_hi:
-                flags |= 16
-        return flags
-
-    @ti.func
-    def _relax_tile(self, I, J, si, sj, hx, hy):
+    def _relax_tile(self, I, J, si, sj, hx, hy, s, c1, c2):
         """Gauss-Seidel over tile (I, J) in the sweep order; returns change flags:
-        1 any change, 2/4 its low/high row edge changed, 8/16 its low/high column edge."""
+        1 any change, 2/4 its low/high row edge changed, 8/16 its low/high column edge.
+
+        Branch-free per cell: the minimum is always stored, and a change sets the bit of
+        its row and of its column (in sweep order) in two masks that give the edge flags
+        at the end (measured at 2048^2, one full sweep: 1.1-1.2x faster than a branch per
+        cell testing the four edges).
+        """
         B = ti.static(self.tile)
         i_lo = 1 + I * B
         j_lo = 1 + J * B
         bi = ti.min(B, self.n - I * B)
         bj = ti.min(B, self.m - J * B)
-        i_hi = i_lo + bi - 1
-        j_hi = j_lo + bj - 1
-        i0 = ti.select(si > 0, i_lo, i_hi)
-        j0 = ti.select(sj > 0, j_lo, j_hi)
-        s, c1, c2 = root_constants(hx, hy)
-        flags = 0
+        i0 = ti.select(si > 0, i_lo, i_lo + bi - 1)
+        j0 = ti.select(sj > 0, j_lo, j_lo + bj - 1)
+        rows = ti.u32(0)  # bit k: row i0 + si k changed
+        cols = ti.u32(0)  # bit l: column j0 + sj l changed
         for d in range(bi + bj - 1):  # cell anti-diagonals: no dependency within one
             for k in range(ti.max(0, d - bj + 1), ti.min(d, bi - 1) + 1):
-                flags |= self._relax_cell(i0 + si * k, j0 + sj * (d - k),
-                                          i_lo, i_hi, j_lo, j_hi, hx, hy, s, c1, c2)
-        return flags
+                i = i0 + si * k
+                j = j0 + sj * (d - k)
+                a = smaller(self.T[i - 1, j], self.T[i + 1, j])
+                b = smaller(self.T[i, j - 1], self.T[i, j + 1])
+                t = godunov_update(a, b, self.h[i, j], hx, hy, s, c1, c2)
+                old = self.T[i, j]
+                changed = ti.u32(t < old)
+                self.T[i, j] = smaller(t, old)
+                rows |= changed << ti.u32(k)
+                cols |= changed << ti.u32(d - k)
+        first_i, last_i = rows & 1, (rows >> ti.u32(bi - 1)) & 1
+        first_j, last_j = cols & 1, (cols >> ti.u32(bj - 1)) & 1
+        flags = ti.u32(rows != 0)
+        flags |= ti.select(si > 0, first_i, last_i) << 1 | ti.select(si > 0, last_i, first_i) << 2
+        flags |= ti.select(sj > 0, first_j, last_j) << 3 | ti.select(sj > 0, last_j, first_j) << 4
+        return ti.i32(flags)
 
     @ti.func
     def _physical(self, Ip, Jp, si, sj):
         return ti.select(si > 0, Ip, self.nI - 1 - Ip), ti.select(sj > 0, Jp, self.nJ - 1 - Jp)
 
     @ti.func
-    def _visit(self, Ip, Jp, si, sj, hx, hy):
+    def _visit(self, Ip, Jp, si, sj, hx, hy, s, c1, c2):
         """Relax tile (I', J') (sweep coordinates) if dirty and mark the neighbours whose
         shared edge changed. Only this tile's own flag and the flags of tiles that are
         either finished or waiting on this one are touched: no race on a flag."""
         I, J = self._physical(Ip, Jp, si, sj)
         if self.dirty[I, J]:
-            flags = self._relax_tile(I, J, si, sj, hx, hy)
+            flags = self._relax_tile(I, J, si, sj, hx, hy, s, c1, c2)
             self.dirty[I, J] = flags & 1
             if flags & 1:
                 ti.atomic_add(self.changed[None], 1)
@@ -182,7 +188,7 @@ class RelaxSolver(GridSolver):
             ti.atomic_max(self.ready_epoch[slot], epoch)  # publishes the slot (seq_cst)
 
     @ti.func
-    def _visit_block(self, Up, Vp, si, sj, hx, hy):
+    def _visit_block(self, Up, Vp, si, sj, hx, hy, s, c1, c2):
         """The tiles of block (U', V') in sweep order (each after its upstream tiles)."""
         G = ti.static(self.group)
         for a in range(G):
@@ -191,11 +197,11 @@ class RelaxSolver(GridSolver):
                 for b in range(G):
                     Jp = Vp * G + b
                     if Jp < self.nJ:
-                        self._visit(Ip, Jp, si, sj, hx, hy)
+                        self._visit(Ip, Jp, si, sj, hx, hy, s, c1, c2)
 
     @ti.kernel
     def _sweep_dataflow(self, workers: ti.i32, epoch: ti.i32, si: ti.i32, sj: ti.i32,
-                        hx: ti.f64, hy: ti.f64) -> ti.i32:
+                        hx: ti.f64, hy: ti.f64, s: ti.f64, c1: ti.f64, c2: ti.f64) -> ti.i32:
         for w in range(workers * CHUNK):
             if w % CHUNK == 0:  # a worker (see CHUNK); the other iterations are empty
                 while True:
@@ -213,7 +219,7 @@ class RelaxSolver(GridSolver):
                             U = ti.select(si > 0, Up, self.nU - 1 - Up)
                             V = ti.select(sj > 0, Vp, self.nV - 1 - Vp)
                             self.pending[U, V] = 0  # complete for this sweep: reset for the next
-                            self._visit_block(Up, Vp, si, sj, hx, hy)
+                            self._visit_block(Up, Vp, si, sj, hx, hy, s, c1, c2)
                             if Up + 1 < self.nU:
                                 self._release(Up + 1, Vp, si, sj, epoch)
                             if Vp + 1 < self.nV:
@@ -226,17 +232,18 @@ class RelaxSolver(GridSolver):
 
     @ti.kernel
     def _sweep_diagonal(self, q0: ti.i32, q1: ti.i32, si: ti.i32, sj: ti.i32,
-                        hx: ti.f64, hy: ti.f64):
+                        hx: ti.f64, hy: ti.f64, s: ti.f64, c1: ti.f64, c2: ti.f64):
         for q in range(q0, q1):
             p = self.order[q]
-            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy)
+            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy, s, c1, c2)
 
     @ti.kernel
-    def _sweep_serial(self, si: ti.i32, sj: ti.i32, hx: ti.f64, hy: ti.f64) -> ti.i32:
+    def _sweep_serial(self, si: ti.i32, sj: ti.i32, hx: ti.f64, hy: ti.f64, s: ti.f64,
+                      c1: ti.f64, c2: ti.f64) -> ti.i32:
         ti.loop_config(serialize=True)
         for q in range(self.n_tiles):
             p = self.order[q]
-            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy)
+            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy, s, c1, c2)
         return self.changed[None]
 
     @ti.func
@@ -269,20 +276,20 @@ class RelaxSolver(GridSolver):
         if max_sweeps is None:
             max_sweeps = 4 * (self.n + self.m) + 8  # far beyond any real case: a guard
         self.load(problem)  # also clears dirty and changed (_reset_state)
-        hx, hy = problem.hx, problem.hy
+        args = (problem.hx, problem.hy, *root_constants(problem.hx, problem.hy))
         before = 0
         sweeps = 0
         while True:
             si, sj = DIRECTIONS[sweeps % 4]
             if dataflow and workers == 1:  # in wavefront order: no queue needed
-                now = self._sweep_serial(si, sj, hx, hy)
+                now = self._sweep_serial(si, sj, *args)
             elif dataflow:
                 self.epoch += 1
-                now = self._sweep_dataflow(workers, self.epoch, si, sj, hx, hy)
+                now = self._sweep_dataflow(workers, self.epoch, si, sj, *args)
             else:
                 s = self.diag_starts
                 for k in range(len(s) - 1):
-                    self._sweep_diagonal(s[k], s[k + 1], si, sj, hx, hy)
+                    self._sweep_diagonal(s[k], s[k + 1], si, sj, *args)
                 now = self.changed[None]
             sweeps += 1
             if now == before:
