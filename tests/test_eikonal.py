@@ -293,6 +293,10 @@ GOOD = np.ones((5, 6))
          r"speed must be finite, got nan at \(0, 0\)"),
         (dict(speed=np.full((5, 6), np.inf)), r"speed must be finite, got inf"),
         (dict(speed=-GOOD), r"speed must be >= 0 \(0 = forbidden\), got -1.0 at \(0, 0\)"),
+        # the smallest negative double: its bits lie just above -0.0's (the one-pass check)
+        (dict(speed=np.where(np.eye(5, 6) > 0, -5e-324, 1.0)),
+         r"speed must be >= 0 \(0 = forbidden\), got -5e-324 at \(0, 0\)"),
+        (dict(speed=np.where(np.eye(5, 6) > 0, -np.inf, 1.0)), r"speed must be finite, got -inf"),
         (dict(spacing=(1.0, 0.0)), r"spacing must be finite and > 0 on both axes"),
         (dict(spacing=(1.0, -2.0)), r"spacing must be finite and > 0"),
         (dict(spacing=(1.0, np.inf)), r"spacing must be finite and > 0"),
@@ -316,6 +320,27 @@ def test_invalid_arguments_raise_value_error_naming_them(kwargs, match):
     args = dict(speed=GOOD, source=(1, 1), spacing=(1.0, 1.0), solver="relax") | kwargs
     with pytest.raises(ValueError, match=match):
         solve(args.pop("speed"), args.pop("source"), args.pop("spacing"), **args)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_negative_zero_speed_is_a_forbidden_cell(solver):
+    # -0.0 >= 0: valid, and forbidden like +0.0 (the one-pass check sends it to the exact one)
+    speed = np.ones(SQUARE)
+    speed[30:60, 20] = 0.0
+    signed = speed.copy()
+    signed[30:60, 20] = -0.0
+    np.testing.assert_array_equal(solve(signed, (3, 4), solver=solver),
+                                  solve(speed, (3, 4), solver=solver))
+
+
+def test_relax_tile_is_at_most_32_cells():
+    # the changed rows and columns of a tile are bits of one 32-bit mask
+    from tigrid import runtime
+    from tigrid.planning.eikonal.relax import RelaxSolver
+
+    runtime.ensure_init()
+    with pytest.raises(ValueError, match="tile must be between 1 and 32 cells, got 33"):
+        RelaxSolver(SQUARE, tile=33)
 
 
 def test_return_info_and_solver_enum():

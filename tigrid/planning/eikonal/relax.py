@@ -22,7 +22,12 @@ Measured alternatives (2048^2, 2 cores): one launch per tile-anti-diagonal, ~10 
 launches per sweep; one launch per sweep with tiles handed out by Taichi's range-for,
 serial (it gives each thread one contiguous half of the range); tiles claimed in a
 fixed order with a spin-wait on their upstream tiles, 2-3x slower than one thread
-whenever another process holds a core; row-major order inside a tile, 1.5-3x slower.
+whenever another process holds a core; row-major order inside a tile, 1.5-3x slower;
+a branch per changed cell testing the tile's four edges, 1.1-1.2x slower than the two
+change masks; T and h interleaved in one array (half the pages a tile touches), 1.1x
+slower at 4096^2; 64 x 64 tiles, 1.2x slower. One full sweep costs about 9-13 ns per
+cell and thread here (every cell changed; 2048^2 and 4096^2): the dependent chain of
+loads, square root and selects, not memory (the same at 512^2, in cache).
 
 Determinism. Whatever the thread count or timing, when a cell is updated its upstream
 neighbours hold this sweep's values and its downstream neighbours last sweep's: the
