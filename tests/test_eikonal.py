@@ -350,3 +350,81 @@ def test_return_info_and_solver_enum():
     assert info["solver"] == "fmm" and info["shape"] == SQUARE
     assert info["iterations"] == SQUARE[0] * SQUARE[1] - 1  # every non-source cell popped once
     assert info["seconds"] > 0 and T.dtype == np.float64 and T.shape == SQUARE
+
+
+# -- several fronts at once -------------------------------------------------------------
+
+
+def _many_problems():
+    """Fronts of three shapes and two spacings, point and mask sources."""
+    problems = []
+    for seed, shape, spacing in ((0, SQUARE, (1.0, 1.0)), (1, WIDE, (1.0, 1.0)),
+                                 (2, SQUARE, (0.7, 1.1)), (3, STG_SHAPE, (1.0, 1.0)),
+                                 (4, WIDE, (0.7, 1.1)), (5, SQUARE, (1.0, 1.0))):
+        speed, source = random_map(shape, seed, varying=seed % 2 == 1)
+        if seed == 3:  # a goal line, as the planner's distance fields have masks
+            mask = np.zeros(shape, bool)
+            mask[-1] = speed[-1] > 0
+            source = mask
+        problems.append((speed, source, spacing))
+    return problems
+
+
+def test_solve_many_packs_fronts_and_gives_each_its_own_solve(parallel_dataflow):
+    # Fronts stacked into one field, a forbidden row between them: every value must be
+    # the one its own solve gives, bit for bit (on the multi-worker schedule), and agree
+    # with fast marching.
+    from tigrid.planning.eikonal import pack_shapes, solve_many
+
+    problems = _many_problems()
+    packs = pack_shapes([p[0].shape for p in problems], [p[2] for p in problems])
+    assert len(packs) == 2 and sorted(len(m) for m, _ in packs) == [2, 4]
+    together = solve_many(problems)
+    for (speed, source, spacing), T in zip(problems, together, strict=True):
+        np.testing.assert_array_equal(T, solve(speed, source, spacing))
+    for T, U in zip(solve_many(problems, solver="fmm"), together, strict=True):
+        assert_same_solution(U, T)
+
+
+def test_solve_many_splits_at_the_pack_size(monkeypatch):
+    from tigrid.planning import eikonal
+
+    problems = [p for p in _many_problems() if p[2] == (1.0, 1.0) and p[0].shape != STG_SHAPE]
+    monkeypatch.setattr(eikonal, "PACK_CELLS", 192 * 192)
+    packs = eikonal.pack_shapes([p[0].shape for p in problems], [p[2] for p in problems])
+    assert [members for members, _ in packs] == [[0, 1], [2]]
+    for (speed, source, spacing), T in zip(problems, eikonal.solve_many(problems), strict=True):
+        np.testing.assert_array_equal(T, solve(speed, source, spacing))
+
+
+def test_solve_many_validates_every_problem():
+    from tigrid.planning.eikonal import solve_many
+
+    speed, source = random_map(SQUARE, 0)
+    with pytest.raises(ValueError, match="outside the grid"):
+        solve_many([(speed, source, 1.0), (speed, (500, 0), 1.0)])
+
+
+_MANY_THREADS_SCRIPT = """
+import hashlib, json, sys
+sys.path.insert(0, {root!r})
+from tests.test_eikonal import _many_problems
+from tigrid.planning.eikonal import solve_many
+from tigrid import runtime
+digest = hashlib.sha256(b"".join(T.tobytes() for T in solve_many(_many_problems())))
+print(json.dumps({{"threads": runtime.settings()["threads"], "digest": digest.hexdigest()}}))
+"""
+
+
+def test_solve_many_does_not_depend_on_thread_count(parallel_dataflow):
+    import hashlib
+
+    from tigrid.planning.eikonal import solve_many
+
+    here = hashlib.sha256(b"".join(T.tobytes() for T in solve_many(_many_problems())))
+    env = dict(os.environ, TIGRID_THREADS="1", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", _MANY_THREADS_SCRIPT.format(root=str(ROOT))],
+                         env=env, capture_output=True, text=True, check=True, timeout=120)
+    other = json.loads(out.stdout.strip().splitlines()[-1])
+    assert other["threads"] == 1
+    assert other["digest"] == here.hexdigest()

@@ -353,3 +353,36 @@ def test_cli_plan_to_a_missing_directory_fails_before_planning(scenarios_dir, tm
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.strip() == (f"tigrid: error: {out}: cannot write: directory "
                                    f"'{out.parent}' does not exist")
+
+
+@pytest.mark.parametrize("obstacles", [12, 0])
+def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstacles):
+    # Robots on lanes 10 apart cannot forbid a cell of each other's STGs: they are
+    # planned side by side and their fronts solved together (eikonal.solve_many); every
+    # plan must be the one planning them one by one gives, min clearance included (with
+    # no obstacle it is the clearance to the neighbouring lane, measured afterwards).
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=6, obstacles=obstacles, density="dense"))
+    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [6]
+    together = plan(scenario).plan.to_dict()
+    monkeypatch.setattr(planner, "_independent",
+                        lambda scenario, settings, obj, others: np.zeros(len(others), bool))
+    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [1] * 6
+    alone = plan(scenario).plan.to_dict()
+    del together["timings"], alone["timings"]
+    assert together == alone
+    statuses = {o["status"] for o in alone["objects"] if o["controllable"]}
+    if obstacles:
+        assert "planned" in statuses
+    else:
+        assert [o["min_clearance"] for o in alone["objects"]][1:] == [6.0] * 5
+
+
+def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
+    from tigrid.planning import planner
+
+    scenario = load_scenario(scenarios_dir / "crowded.toml")
+    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] \
+        == [1, 1, 1]

@@ -433,11 +433,7 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
     broad phase is tested against; both give the same violations and clearance).
     """
     found = check_samples(obj, samples, step)
-    if broad_phase:
-        hits, clearance = _encounters(motion, others, step)
-    else:
-        hits = [encounter(motion, other, step) for other in others]
-        clearance = min((hit.clearance for hit in hits), default=np.inf)
+    hits, clearance = encounters(motion, others, step, broad_phase=broad_phase)
     for other, hit in zip(others, hits, strict=True):
         if not hit.safe:
             x, y = motion.position(np.array(hit.t))
@@ -447,6 +443,19 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
                           f"t={hit.t:.3f} s ({detail})")
             found.append(Violation(obj.name, "collision", hit.t, float(x), float(y), detail))
     return found, float(clearance)
+
+
+def encounters(motion: Motion, others: list[Motion], step: float, *,
+               broad_phase: bool = True) -> tuple[list[Encounter], float]:
+    """:func:`encounter` of ``motion`` with each of ``others`` (an exact clearance only
+    where it matters, see :func:`_encounters`) and the smallest clearance, exactly.
+
+    ``broad_phase=False`` works out every pair over its whole overlap (the same result).
+    """
+    if broad_phase:
+        return _encounters(motion, others, step)
+    hits = [encounter(motion, other, step) for other in others]
+    return hits, float(min((hit.clearance for hit in hits), default=np.inf))
 
 
 def _encounters(motion: Motion, others: list[Motion],

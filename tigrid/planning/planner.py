@@ -11,30 +11,38 @@ continuous-time check against the exact geometry (``check.verify``). The profile
 the other homotopy (the front from another goal cell), then a front that keeps away from
 the regions, a gentler profile and a finer grid, and otherwise reports the object
 infeasible with the reason.
+
+Objects whose planning cannot depend on each other (:func:`_independent`: their routes stay
+so far apart that neither can forbid a cell of the other's STG, whatever its motion) are
+planned side by side, consecutive ones in priority order: their Eikonal fronts, which are
+final at the same time, are solved together (:func:`tigrid.planning.eikonal.solve_many`),
+so that the parallel relaxation has work for every thread. Their plans are the ones
+planning them one after the other gives.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import defaultdict
-from collections.abc import Mapping
+from collections.abc import Generator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from tigrid import runtime
 from tigrid._version import __version__
-from tigrid.check.verify import check_object, object_motion
+from tigrid.check.verify import check_object, encounters, object_motion
 from tigrid.errors import PlanningError, ScenarioError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
 from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
-from tigrid.model.settings import ProfileKind, Settings
+from tigrid.model.settings import DEFAULT_CELLS, ProfileKind, Settings
 from tigrid.planning import budget, eikonal, reach
 from tigrid.planning.corridor import Corridor, corridor
 from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
-from tigrid.planning.stg import STG, build_stg, object_grid
+from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances, relevant_many
 from tigrid.planning.trace import trace
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
@@ -121,6 +129,12 @@ class _Blocked(Exception):
     """An attempt that cannot succeed; the message is the reason a user reads."""
 
 
+# What a planner yields when it needs a front: the arguments of eikonal.solve (speed,
+# source, spacing); it is sent the arrival-time field back.
+_Front = tuple
+_Planning = Generator[_Front, np.ndarray, tuple[ObjectPlan, tuple["Leg", ...]]]
+
+
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
          ds: float | None = None, horizon: float | None = None,
@@ -160,18 +174,116 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     planned: dict[str, ObjectPlan] = {}
     legs: dict[str, tuple[Leg, ...]] = {}
     # Each object's motion is built once: nominal until it is planned, then its plan's.
-    motions = {o.name: _motion_of(scenario, o, None) for o in scenario.uncontrolled()}
-    for obj in scenario.controllable():
-        obstacles = [motions[other.name] for other in scenario.avoided_by(obj)]
-        planned[obj.name], legs[obj.name] = _ObjectPlanner(scenario, obj, obstacles, settings,
-                                                           timings, broad_phase).run()
-        motions[obj.name] = _motion_of(scenario, obj, planned[obj.name])
+    motions = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
+    for group in _groups(scenario, settings, broad_phase):
+        planners = []
+        for obj in group:
+            # A higher priority of the same group is not planned yet: it stands in at its
+            # nominal motion, which changes nothing of this object's STG (_independent),
+            # and only the clearance to its plan is measured afterwards.
+            mates = {o.name for o in group if o.priority < obj.priority}
+            avoided = scenario.avoided_by(obj)
+            planners.append(_ObjectPlanner(
+                scenario, obj, [motions[o.name] for o in avoided], settings, timings,
+                broad_phase, checked=[k for k, o in enumerate(avoided) if o.name not in mates]))
+        for obj, (result, obj_legs) in zip(group, _plan_together(planners, settings, timings),
+                                           strict=True):
+            mates = [motions[o.name] for o in group if o.priority < obj.priority]
+            if mates:
+                result = _with_mates(scenario, obj, result, mates, settings, timings,
+                                     broad_phase)
+            planned[obj.name], legs[obj.name] = result, obj_legs
+            motions[obj.name] = _motion_of(scenario, obj, result)
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,
                   {key: round(value, 6) for key, value in timings.items()}, runtime.settings(),
                   scenario.units)
     return Planned(result, legs)
+
+
+def _groups(scenario: Scenario, settings: Settings,
+            broad_phase: bool) -> list[tuple[ObjectSpec, ...]]:
+    """The controllable objects in priority order, cut into runs of objects that are
+    pairwise :func:`_independent` (each alone without the broad phase)."""
+    groups: list[list[ObjectSpec]] = []
+    for obj in scenario.controllable():
+        if (broad_phase and groups
+                and _independent(scenario, settings, obj, groups[-1]).all()):
+            groups[-1].append(obj)
+        else:
+            groups.append([obj])
+    return [tuple(group) for group in groups]
+
+
+def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
+                 others: list[ObjectSpec]) -> np.ndarray:
+    """Per one of ``others`` (higher priorities), whether its motion, whatever it is, can
+    change nothing of ``obj``'s planning but its clearance to it.
+
+    So it is when both routes are lines, the exact regions are asked for, the routes'
+    distance exceeds ``R_i + R_j + ds + v_max_j dt`` (twice what any cell of ``obj``'s
+    STGs, a finer retry's too, grows the radii by: no cell is forbidden by the other, nor
+    any motion near it, so the checks only ever find it clear) and it does not count for
+    the default horizon (:func:`tigrid.planning.stg.relevant_many`). False when in doubt.
+    """
+    out = np.zeros(len(others), dtype=bool)
+    path = path_of(obj)
+    routes = [path_of(other) for other in others]
+    if (settings.regions is not Regions.EXACT or path.vertices is None
+            or any(route.vertices is None for route in routes)):
+        return out
+    ds = settings.ds or path.length / DEFAULT_CELLS
+    reach = np.array([obj.radius + other.radius + ds + other.v_max * ds / obj.speed
+                      for other in others])
+    apart = polyline_distances(path.vertices, [route.vertices for route in routes]) > reach
+    nominal = [_motion_of(scenario, other, None) for other in others]
+    return apart & ~relevant_many(obj, nominal)
+
+
+def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
+                   timings: dict[str, float]) -> list[tuple[ObjectPlan, tuple[Leg, ...]]]:
+    """Run independent planners side by side; whenever all that still plan wait for a
+    front, their fronts are solved in one :func:`tigrid.planning.eikonal.solve_many`."""
+    runs = [planner.run() for planner in planners]
+    results: list = [None] * len(runs)
+    waiting: dict[int, _Front] = {}
+
+    def advance(k: int, field: np.ndarray | None) -> None:
+        try:
+            waiting[k] = runs[k].send(field)
+        except StopIteration as done:
+            results[k] = done.value
+
+    for k in range(len(runs)):
+        advance(k, None)
+    while waiting:
+        order = sorted(waiting)
+        fronts = [waiting.pop(k) for k in order]
+        solver = settings.solver.value
+        timings["warmup_s"] += eikonal.warm_up_many([front[0].shape for front in fronts],
+                                                    [front[2] for front in fronts], solver)
+        clock = time.perf_counter()
+        fields = eikonal.solve_many(fronts, solver=solver)
+        timings["solve_s"] += time.perf_counter() - clock
+        for k, field in zip(order, fields, strict=True):
+            advance(k, field)
+    return results
+
+
+def _with_mates(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan, mates: list[Motion],
+                settings: Settings, timings: dict[str, float],
+                broad_phase: bool) -> ObjectPlan:
+    """``result`` of an object planned beside higher priorities of its group, with its
+    clearance to their plans taken into its min clearance."""
+    clock = time.perf_counter()
+    mine = _motion_of(scenario, obj, result)
+    hits, clearance = encounters(mine, mates, settings.sample_dt, broad_phase=broad_phase)
+    timings["verify_s"] += time.perf_counter() - clock
+    if not all(hit.safe for hit in hits):
+        raise PlanningError(f"internal error: object '{obj.name}' was planned beside "
+                            f"objects it can come near")
+    return dataclasses.replace(result, min_clearance=min(result.min_clearance, clearance))
 
 
 def _coast(start: Start, s_end: float) -> Profile:
@@ -230,8 +342,12 @@ class _ObjectPlanner:
     """Plans one controllable object against fixed obstacle motions."""
 
     def __init__(self, scenario: Scenario, obj: ObjectSpec, obstacles: list[Motion],
-                 settings: Settings, timings: dict[str, float], broad_phase: bool = True):
+                 settings: Settings, timings: dict[str, float], broad_phase: bool = True,
+                 checked: list[int] | None = None):
         self.scenario, self.obj, self.obstacles = scenario, obj, obstacles
+        # What the checks measure: all obstacles, or those already planned (the others
+        # are measured by the caller once they are).
+        self.checked = obstacles if checked is None else [obstacles[k] for k in checked]
         self.settings, self.timings = settings, timings
         self.broad_phase = broad_phase
         self.path: Route = path_of(obj)
@@ -245,7 +361,9 @@ class _ObjectPlanner:
                      if s_end < self.path.length - SAME_POINT]
         self.legs.append((self.path.length, self.desired))
 
-    def run(self) -> tuple[ObjectPlan, tuple[Leg, ...]]:
+    def run(self) -> _Planning:
+        """Plan the object: a generator that yields each front it needs solved (see
+        :func:`_plan_together`) and returns the plan and its legs."""
         nominal = constant(self.obj.start_time, 0.0, self.obj.speed, self.path.length,
                            self.settings.control_cycle)
         nominal_check = self._check(nominal) if self._keeps_nominal() else None
@@ -267,8 +385,8 @@ class _ObjectPlanner:
             preview = (None if preview_divisor is None else
                        max(2 * self.settings.control_cycle, self.preview / preview_divisor))
             try:
-                profile, legs = self._attempt(self.grid.ds / divisor, slowdown * divisor,
-                                              preview, goal)
+                profile, legs = yield from self._attempt(self.grid.ds / divisor,
+                                                         slowdown * divisor, preview, goal)
             except _Blocked as blocked:
                 reason = reason or str(blocked)
                 continue
@@ -281,7 +399,7 @@ class _ObjectPlanner:
     # -- one attempt -------------------------------------------------------------------------
 
     def _attempt(self, ds: float, slowdown_cells: float, preview: float | None,
-                 goal: str) -> tuple[Profile, list[Leg]]:
+                 goal: str) -> Generator[_Front, np.ndarray, tuple[Profile, list[Leg]]]:
         t_a, s_a, v_a, a_a = self.obj.start_time, 0.0, self.obj.speed, None
         profiles, legs = [], []
         for s_end, desired in self.legs:
@@ -294,7 +412,7 @@ class _ObjectPlanner:
             aim = desired
             if goal == "free":
                 aim = t_a + free_path_time(s_end - s_a, v_a, self.obj.v_max, self.obj.a_max)
-            leg = self._leg(s_a, s_end, t_a, aim, ds, slowdown_cells, goal)
+            leg = yield from self._leg(s_a, s_end, t_a, aim, ds, slowdown_cells, goal)
             clock = time.perf_counter()
             if preview is None:
                 profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
@@ -355,7 +473,8 @@ class _ObjectPlanner:
         return best
 
     def _leg(self, s_a: float, s_b: float, t_a: float, desired: float, ds: float,
-             slowdown_cells: float, goal: str = "objective") -> Leg:
+             slowdown_cells: float,
+             goal: str = "objective") -> Generator[_Front, np.ndarray, Leg]:
         if t_a >= self.t_limit:
             raise _Blocked(f"subtask ending at s={s_b:g} starts after the horizon "
                            f"(t={self.t_limit:g} s)")
@@ -383,11 +502,8 @@ class _ObjectPlanner:
         domain = reach.corridor(ahead & reach.backward(free, goal, lattice, wait), lattice)
         self.timings["stg_s"] += time.perf_counter() - clock
 
-        self.timings["warmup_s"] += eikonal.warm_up(stg.shape, self.settings.solver.value)
-        clock = time.perf_counter()
-        speed = self._speed(stg, domain, slowdown_cells)
-        T = eikonal.solve(speed, source, stg.spacing, solver=self.settings.solver.value)
-        self.timings["solve_s"] += time.perf_counter() - clock
+        speed = yield from self._speed(stg, domain, slowdown_cells)
+        T = yield (speed, source, stg.spacing)
         if not np.isfinite(T[0, 0]):
             raise _Blocked(f"internal error: the {self.settings.solver.value} front from the "
                            f"goal did not reach the start (s={s_a:g}, t={t_a:g} s)")
@@ -432,13 +548,14 @@ class _ObjectPlanner:
         wanted = (desired - stg.t[0]) / stg.dt
         return int(cells[np.argmin(np.abs(cells - wanted))])
 
-    def _speed(self, stg: STG, domain: np.ndarray, slowdown_cells: float) -> np.ndarray:
+    def _speed(self, stg: STG, domain: np.ndarray,
+               slowdown_cells: float) -> Generator[_Front, np.ndarray, np.ndarray]:
         """The front's speed: 1 in the domain, 0 outside, and with ``slowdown_cells`` > 0
-        slower within that many cells of a forbidden one (speed = distance / slowdown_cells)."""
+        slower within that many cells of a forbidden one (speed = distance / slowdown_cells,
+        the distance a front of its own)."""
         speed = domain.astype(float)
         if slowdown_cells > 0 and stg.forbidden.any():
-            distance = eikonal.solve(np.ones(stg.shape), stg.forbidden, (1.0, 1.0),
-                                     solver=self.settings.solver.value)
+            distance = yield (np.ones(stg.shape), stg.forbidden, (1.0, 1.0))
             speed *= np.minimum(distance / slowdown_cells, 1.0)
         return speed
 
@@ -456,7 +573,7 @@ class _ObjectPlanner:
         clock = time.perf_counter()
         sampled = samples(profile, self.path, self.obj.start_time, self.settings.sample_dt)
         mine = object_motion(self.obj, sampled, self.settings.after_goal)
-        found, clearance = check_object(self.obj, sampled, mine, self.obstacles,
+        found, clearance = check_object(self.obj, sampled, mine, self.checked,
                                         self.settings.sample_dt, broad_phase=self.broad_phase)
         problem = None
         if found and found[0].kind != "collision":

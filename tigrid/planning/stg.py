@@ -295,7 +295,7 @@ def relevant_many(obj: ObjectSpec, others: Sequence[Motion]) -> np.ndarray:
     exact = np.full(len(others), np.nan)
     lines = [k for k in np.flatnonzero(gap < reach) if others[k].path.vertices is not None]
     if path.vertices is not None and lines:
-        exact[lines] = _polyline_distances(path.vertices,
+        exact[lines] = polyline_distances(path.vertices,
                                            [others[k].path.vertices for k in lines])
     lengths = np.array([o.path.length for o in others])
     scale = 1.0 + lengths + path.length + np.maximum(np.abs(path.box).max(), np.abs(
@@ -315,9 +315,9 @@ def _finest_spacing(length, reach):
     return length / (n - 1)
 
 
-def _polyline_distances(mine: np.ndarray, theirs: list[np.ndarray]) -> np.ndarray:
-    """The distance of the polyline through ``mine`` (points, shape (n, 2)) to each of
-    ``theirs``, exactly (up to rounding)."""
+def polyline_distances(mine: np.ndarray, theirs: list[np.ndarray]) -> np.ndarray:
+    """The distance of the polyline through ``mine`` (points, shape (n, 2)) to each
+    polyline of ``theirs``, exactly (up to rounding); ``Route.vertices`` are such points."""
     q = np.concatenate([v[:-1] for v in theirs])
     q1 = np.concatenate([v[1:] for v in theirs])
     starts = np.cumsum([0] + [len(v) - 1 for v in theirs[:-1]])

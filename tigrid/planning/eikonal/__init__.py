@@ -9,7 +9,9 @@ Two solvers of the same discrete equations behind one function, :func:`solve`:
 
 Both share one validation / initialisation / finalisation path and one per-cell update
 (:mod:`tigrid.planning.eikonal._common`), so they agree to rounding on every reachable cell.
-Taichi is imported and initialised on first use, not when this module is imported.
+:func:`solve_many` solves independent fronts together (relax: several in one field, so that
+the parallel schedule has work for every thread on grids too small for it alone). Taichi
+is imported and initialised on first use, not when this module is imported.
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ import numpy as np
 
 SOLVERS = ("relax", "fmm")
 
-_cache: dict = {}  # (solver, shape) -> solver instance: fields are allocated once per shape
+# (solver, shape) -> solver instance (fields are allocated once per shape); ("pack",
+# shape) -> the numpy arrays of solve_many's packs of that shape.
+_cache: dict = {}
+# solve_many packs fronts into fields of at most this many cells (16 bytes each: T and h).
+PACK_CELLS = 1 << 21
 
 
 def _solver_name(solver) -> str:
@@ -95,6 +101,118 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     name = _solver_name(solver)
     problem = prepare(speed, source, spacing)
     start = time.perf_counter()
+    T, iterations, solved_shape = _solve_prepared(name, problem, exact_shape)
+    if not return_info:
+        return T
+    info = {
+        "solver": name,
+        "iterations": int(iterations),
+        "seconds": time.perf_counter() - start,
+        "shape": problem.shape,
+        "solved_shape": solved_shape,
+    }
+    return T, info
+
+
+def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
+    """Arrival times of independent fronts: bit for bit what :func:`solve` gives each alone.
+
+    Parameters
+    ----------
+    problems : sequence of (speed, source, spacing)
+        The arguments of :func:`solve`, one triple per front (validated the same way).
+    solver : {"relax", "fmm"}
+
+    Returns
+    -------
+    list of (n, m) float64 ndarray
+        One arrival-time field per problem, in order.
+
+    Notes
+    -----
+    ``relax`` stacks the fronts that share a spacing along axis 0 into one field of at
+    most :data:`PACK_CELLS` cells (:func:`pack_shapes`), each followed by a row of
+    forbidden cells, and relaxes them in one run: each sweep is one launch over every
+    front, so the parallel schedule has tiles for every thread where one planning grid is
+    too small for it. Nothing crosses a forbidden cell (it is what the edge of a grid is),
+    the relaxation's values do not depend on how a sweep is cut into tiles, and a front
+    that has converged stays unchanged while the others' sweeps go on: every field is
+    the one its own solve gives. ``fmm`` (serial) solves them one by one.
+    """
+    from tigrid.planning.eikonal._common import Problem, prepare
+
+    name = _solver_name(solver)
+    prepared = [prepare(speed, source, spacing) for speed, source, spacing in problems]
+    if name != "relax":
+        return [_solve_prepared(name, problem)[0] for problem in prepared]
+    out: list[np.ndarray | None] = [None] * len(prepared)
+    for members, shape in _packs(prepared):
+        if len(members) == 1:
+            out[members[0]] = _solve_prepared(name, prepared[members[0]])[0]
+            continue
+        # The pack's arrays are kept per shape: fresh ones of this size cost more in page
+        # faults than the solve's own loads and stores.
+        speed, field = _pack_buffers(shape)
+        speed.fill(0.0)
+        offsets, row = [], 0
+        for k in members:
+            n, m = prepared[k].shape
+            speed[row:row + n, :m] = prepared[k].speed
+            offsets.append(row)
+            row += n + 1  # and a forbidden row
+        seeds = [np.concatenate([getattr(prepared[k], key) + (off if key == "seed_i" else 0)
+                                 for k, off in zip(members, offsets, strict=True)])
+                 for key in ("seed_i", "seed_j", "seed_t", "seed_src")]
+        first = prepared[members[0]]
+        inst = _instance(name, shape)
+        inst.solve(Problem(speed, first.hx, first.hy, seeds[0].astype(np.int32),
+                           seeds[1], seeds[2], seeds[3]))
+        T = inst.result(field)
+        for k, off in zip(members, offsets, strict=True):
+            n, m = prepared[k].shape
+            out[k] = T[off:off + n, :m].copy()
+    return out
+
+
+def pack_shapes(shapes, spacings) -> list[tuple[list[int], tuple[int, int]]]:
+    """How :func:`solve_many` packs fronts of these ``shapes`` and ``spacings``: per field,
+    the indices of its fronts and the field's shape (a field of one front is that front's
+    own padded shape)."""
+    out = []
+    for spacing in dict.fromkeys(spacings):
+        rows = cols = 0
+        members: list[int] = []
+        for k in (k for k, other in enumerate(spacings) if other == spacing):
+            n, m = shapes[k]
+            grown = padded_shape((rows + n + 1, max(cols, m)))
+            if members and grown[0] * grown[1] > PACK_CELLS:
+                out.append((members, _pack_shape(members, rows, cols, shapes)))
+                rows = cols = 0
+                members = []
+            members.append(k)
+            rows, cols = rows + n + 1, max(cols, m)
+        out.append((members, _pack_shape(members, rows, cols, shapes)))
+    return out
+
+
+def _pack_buffers(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The speed and arrival-time arrays of packs of ``shape`` (allocated once)."""
+    key = ("pack", shape)
+    if key not in _cache:
+        _cache[key] = (np.zeros(shape), np.empty(shape))
+    return _cache[key]
+
+
+def _pack_shape(members, rows, cols, shapes) -> tuple[int, int]:
+    return padded_shape(shapes[members[0]]) if len(members) == 1 else padded_shape((rows, cols))
+
+
+def _packs(prepared):
+    return pack_shapes([p.shape for p in prepared], [(p.hx, p.hy) for p in prepared])
+
+
+def _solve_prepared(name: str, problem, exact_shape: bool = False):
+    """:func:`solve` of a validated problem: (T, iterations, the shape solved on)."""
     shape = problem.shape
     if not exact_shape and padded_shape(shape) != shape:
         padded = np.zeros(padded_shape(shape))
@@ -105,16 +223,16 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     T = inst.result()
     if T.shape != shape:
         T = T[:shape[0], :shape[1]].copy()
-    if not return_info:
-        return T
-    info = {
-        "solver": name,
-        "iterations": int(iterations),
-        "seconds": time.perf_counter() - start,
-        "shape": shape,
-        "solved_shape": problem.shape,
-    }
-    return T, info
+    return T, iterations, problem.shape
+
+
+def warm_up_many(shapes, spacings, solver="relax") -> float:
+    """:func:`warm_up` for every field :func:`solve_many` would solve these fronts on;
+    the seconds it took."""
+    name = _solver_name(solver)
+    if name != "relax":
+        return sum(warm_up(shape, name) for shape in shapes)
+    return sum(warm_up(shape, name, exact_shape=True) for _, shape in pack_shapes(shapes, spacings))
 
 
 def warm_up(shape: tuple[int, int], solver="relax", *, exact_shape: bool = False) -> float:
@@ -137,4 +255,5 @@ def clear_cache() -> None:
     _cache.clear()
 
 
-__all__ = ["solve", "padded_shape", "warm_up", "SOLVERS", "clear_cache"]
+__all__ = ["solve", "solve_many", "pack_shapes", "padded_shape", "warm_up", "warm_up_many",
+           "SOLVERS", "PACK_CELLS", "clear_cache"]

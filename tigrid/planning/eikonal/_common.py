@@ -252,8 +252,10 @@ class GridSolver:
         """Shared initialisation: slowness, T = inf, then the seeds."""
         self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t)
 
-    def result(self) -> np.ndarray:
-        """Shared finalisation: arrival times, inf where the front never arrived."""
-        out = np.empty(self.shape, dtype=np.float64)
+    def result(self, out: np.ndarray | None = None) -> np.ndarray:
+        """Shared finalisation: arrival times, inf where the front never arrived (into
+        ``out``, float64 C-contiguous of the grid's shape, when given)."""
+        if out is None:
+            out = np.empty(self.shape, dtype=np.float64)
         self._store(out)
         return out
