@@ -34,7 +34,7 @@ def test_every_scenario_key_is_documented():
 
 def test_every_plan_key_is_documented():
     samples = Samples(*(np.array([0.0, 1.0]) for _ in range(6)), heading=np.zeros(2))
-    leg = LegGrid(0.0, 10.0, 0.0, 0.5, 0.05, 4.0, 21, 81, Solver.RELAX, 0.0)
+    leg = LegGrid(0.0, 10.0, 0.0, 0.5, 0.05, 4.0, 21, 81, Solver.RELAX, 0.0, profile_s=0.02)
     obj = ObjectPlan("r", True, 1, Status.PLANNED, None, 1.0, 1.0, 0.5, samples,
                      grid=ObjectGrid(0.5, 4.0), leg_grids=(leg,))
     written = Plan("s", "0", Settings(), [obj], {"total_s": 1.0},

@@ -12,8 +12,9 @@ from tigrid.model.geometry import Route, path_of
 from tigrid.model.plan import Samples
 from tigrid.model.scenario import Line, load_scenario, parse_scenario
 from tigrid.planning.corridor import corridor
-from tigrid.planning.optimal import Bounds, LegQP, Start, Weights, free_path_time
+from tigrid.planning.optimal import LegQP, Start, Weights, free_path_time
 from tigrid.planning.planner import plan
+from tigrid.planning.profile import Limits
 
 
 def _robot(**extra):
@@ -46,27 +47,27 @@ def test_earliest_on_a_free_path_is_within_half_a_percent_of_the_closed_form(
     assert verify_plan(scenario, result) == []
 
 
-def _free_qp(bounds, path=None, length=100.0):
+def _free_qp(limits, path=None, length=100.0):
     path = path or Route((0.0, 0.0), [Line((length, 0.0))])
     from tigrid.planning.corridor import Corridor
     t = np.arange(0.0, 40.0, 0.05)
     free = Corridor(t, 0.05, np.full(t.size, -np.inf), np.full(t.size, np.inf),
                     np.full(t.size, -1), np.full(t.size, -1), ())
-    return LegQP(free, path, Start(0.0, 0.0, 10.0), path.length, bounds, Weights(), 10.0,
+    return LegQP(free, path, Start(0.0, 0.0, 10.0), path.length, limits, Weights(), 10.0,
                  0.1, 0.01)
 
 
 @pytest.mark.parametrize("solver", ["clarabel", "osqp"])
 def test_every_bound_holds_exactly_at_the_knots(solver):
-    bounds = Bounds(v_min=2.0, v_max=14.0, a_max=3.0, j_max=5.0)
-    qp = _free_qp(bounds)
+    limits = Limits(v_min=2.0, v_max=14.0, a_max=3.0, j_max=5.0)
+    qp = _free_qp(limits)
     qp.solver = solver
     for profile in (qp.on_time(6.5, 0.0, 39.0, False), qp.earliest(0.0, 39.0, False)):
         h = np.diff(profile.t)
         a_end = profile.a + profile.jerk * h
-        assert np.all(np.abs(np.concatenate([profile.a, a_end])) <= bounds.a_max)
-        assert np.all(np.abs(profile.jerk) <= bounds.j_max)
-        assert np.all((profile.v >= bounds.v_min) & (profile.v <= bounds.v_max))
+        assert np.all(np.abs(np.concatenate([profile.a, a_end])) <= limits.a_max)
+        assert np.all(np.abs(profile.jerk) <= limits.j_max)
+        assert np.all((profile.v >= limits.v_min) & (profile.v <= limits.v_max))
         np.testing.assert_allclose(profile.v[1:], profile.v[:-1] + h * (
             profile.a + 0.5 * h * profile.jerk), rtol=0, atol=1e-12)
         assert profile.s[0] == 0.0 and profile.v[0] == 10.0
@@ -74,7 +75,7 @@ def test_every_bound_holds_exactly_at_the_knots(solver):
 
 
 def test_on_time_arrives_at_the_desired_time_and_else_nearest():
-    qp = _free_qp(Bounds(0.0, 30.0, 10.0))
+    qp = _free_qp(Limits(0.0, 30.0, 10.0))
     assert qp.on_time(7.3, 0.0, 39.0, False).arrival == pytest.approx(7.3)
     # 3 s is faster than the free-path optimum (4 s): the nearest feasible is the earliest.
     early = qp.on_time(3.0, 0.0, 39.0, False).arrival

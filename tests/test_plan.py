@@ -174,7 +174,10 @@ def test_subtasks_are_planned_leg_by_leg(scenarios_dir):
 def test_same_plan_every_run(scenarios_dir):
     scenario = load_scenario(scenarios_dir / "paper_example2.toml")
     a, b = plan(scenario).plan.to_dict(), plan(scenario).plan.to_dict()
+    # Timings differ from run to run: the stages' and each leg's profile stage.
     a.pop("timings"), b.pop("timings")
+    for leg in [leg for run in (a, b) for obj in run["objects"] for leg in obj.get("legs", [])]:
+        assert leg.pop("profile_s") >= 0
     assert a == b
 
 

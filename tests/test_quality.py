@@ -80,6 +80,11 @@ def test_quality_table_compares_both_profiles_with_the_reference():
     assert set(table["profile"]) == {"optimal", "paper"} and len(table) == 4
     summary = quality.summary(table)
     assert list(summary["profile"]) == ["optimal", "paper"]
+    # The profile stage per leg: one time per leg each plan records.
+    for objective in ("earliest", "on_time"):
+        assert all(all(ms >= 0 for ms in legs) for legs in table[f"{objective}_leg_profile_ms"])
+        assert sum(map(len, table[f"{objective}_leg_profile_ms"])) >= 2
+        assert all(text != "-" for text in summary[f"{objective}_ms_per_leg"])
     for _, row in table.iterrows():
         assert row["earliest_ratio"] > 0.99 or math.isnan(row["earliest_ratio"])
 

@@ -249,6 +249,8 @@ def test_the_header_shows_the_grids_the_plan_used(report):
         assert float(row["ds [m]"]) == pytest.approx(leg.ds, abs=0.005)
         assert float(row["dt [s]"]) == pytest.approx(leg.dt, abs=5e-5)
         assert float(row["horizon [s]"]) == pytest.approx(leg.horizon, abs=0.005)
+        # The profile stage's time for the leg, as the plan file records it.
+        assert float(row["profile [ms]"]) == pytest.approx(1e3 * leg.profile_s, abs=0.005)
 
 
 def test_a_matching_plan_file_is_good_news(scenarios_dir, tmp_path):

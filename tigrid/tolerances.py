@@ -78,6 +78,10 @@ QP_TIGHTEN_RTOL = 1e-6
 # the leg's length (the corridor's bounds are floats computed from cell edges).
 QP_BOUND_RTOL = 1e-9
 
+# A reach LP's motion (planning.optimal) that ends within this of its leg's end, relative
+# to the leg's length, arrives there: ten times the solver's accuracy (~1e-8 relative).
+QP_REACH_RTOL = 1e-7
+
 # Added to the QP's Hessian on the s variables to keep it positive definite (s is fixed
 # by the dynamics, so the optimum does not move measurably).
 QP_REGULARISATION = 1e-9

@@ -106,6 +106,8 @@ class LegGrid:
     slowdown_cells : float
         Cells within which the front slowed down near forbidden ones (0: the paper's
         binary speed).
+    profile_s : float or None
+        Seconds the profile stage took for this leg (None: not recorded, an older file).
     """
 
     s0: float
@@ -118,19 +120,22 @@ class LegGrid:
     n_t: int
     solver: Solver
     slowdown_cells: float
+    profile_s: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """One entry of the plan file's ``legs``."""
         return {**{key: getattr(self, key) for key in ("s0", "s1", "t0", "ds", "dt", "horizon",
                                                        "n_s", "n_t")},
-                "solver": self.solver.value, "slowdown_cells": self.slowdown_cells}
+                "solver": self.solver.value, "slowdown_cells": self.slowdown_cells,
+                **({} if self.profile_s is None else {"profile_s": round(self.profile_s, 6)})}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LegGrid:
         """Inverse of :meth:`to_dict` (KeyError, TypeError or ValueError when malformed)."""
         return cls(**{key: float(data[key]) for key in ("s0", "s1", "t0", "ds", "dt",
                                                         "horizon", "slowdown_cells")},
-                   n_s=int(data["n_s"]), n_t=int(data["n_t"]), solver=Solver(data["solver"]))
+                   n_s=int(data["n_s"]), n_t=int(data["n_t"]), solver=Solver(data["solver"]),
+                   profile_s=float(data["profile_s"]) if "profile_s" in data else None)
 
 
 @dataclass

@@ -29,15 +29,29 @@ Objective (minimised): ``sum_k w_k [weight_speed (v_k - v_nominal)^2 + weight_ac
 speed deviation, acceleration and jerk over the leg (weights from ``[planning]``).
 
 Arrival. ``on_time``: at the desired time when the QP is feasible there, else at the
-feasible time nearest to it. ``earliest``: the earliest feasible arrival, found by growing
-steps from the closed-form free-path optimum and then bisection, smoothed by the same
-objective. Every solution is re-integrated from the fixed start with its accelerations
-clipped to ``a_max``, so the dynamics hold exactly; the bounds hold to the solver's
-accuracy plus the small tightening ``tolerances.QP_TIGHTEN_RTOL``, and the result is
-checked against every bound before it is returned.
+feasible time nearest to it. ``earliest``: the earliest feasible arrival, smoothed by the
+same objective. The searches do not solve the QP at every time they try: a **reach LP**
+with the same constraints but the goal row relaxed to ``s_N <= s_end`` and the objective
+``max s_N`` (for the latest arrival: ``s_N >= s_end``, ``min s_N``) arrives (``s_N =
+s_end``) exactly when the QP is feasible there, and otherwise says by how much the best
+motion misses the goal and how fast it goes at the arrival time: Newton's step
+``gap / speed`` (aimed half a tolerance past the boundary, then a tolerance short of it
+to bracket it) replaces most bisection steps, and bisection remains where it leaves the
+bracket. On the first 12 scenarios of the random family an ``earliest`` leg takes a
+median of 6 solves (LPs and QPs) instead of 13 with bisection by QPs, and the QP is
+solved once, at the arrival found, on the constraint matrices the last LP built there. Every solution is re-integrated
+from the fixed start with its accelerations clipped to ``a_max``, so the dynamics hold
+exactly; the bounds hold to the solver's accuracy plus the small tightening
+``tolerances.QP_TIGHTEN_RTOL``, and the result is checked against every bound before it
+is returned (when the smoothing QP fails where the LP found a motion, that motion is
+used: it meets every bound too).
 
 Solver: Clarabel (interior point) by default: it solves these QPs to ~1e-8 and detects
-infeasibility reliably. OSQP (ADMM, ``solver="osqp"``) is supported with polishing.
+infeasibility reliably; it has no warm start. OSQP (ADMM, ``solver="osqp"``) is
+supported for the smoothing QP, with polishing, warm-started from the reach LP's motion
+at the same arrival; the reach LPs always run on Clarabel (ADMM does not reach these
+accuracies on a linear programme). Measured (README, "Profile"), Clarabel is faster by
+a factor of 4 to 100 here.
 """
 
 from __future__ import annotations
@@ -50,10 +64,11 @@ import scipy.sparse as sp
 
 from tigrid.model.geometry import Route
 from tigrid.planning.corridor import Corridor
-from tigrid.planning.profile import Profile
+from tigrid.planning.profile import Limits, Profile
 from tigrid.tolerances import (
     COUNT,
     QP_BOUND_RTOL,
+    QP_REACH_RTOL,
     QP_REGULARISATION,
     QP_SOLVER_EPS,
     QP_TIGHTEN_RTOL,
@@ -68,17 +83,6 @@ _BISECT_CYCLES = 0.01
 _LATERAL_ROUNDS = 6
 # The last interval is kept within [1/4, 5/4] of a cycle, away from a degenerate length.
 _SHORTEST_LAST = 0.25
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """Limits of the optimal profile (length units, seconds); None: no limit."""
-
-    v_min: float
-    v_max: float
-    a_max: float
-    j_max: float | None = None
-    a_lat_max: float | None = None
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,31 @@ class Start:
     a: float | None = None
 
 
+@dataclass(frozen=True)
+class _Probe:
+    """What a reach LP says about one arrival time.
+
+    Attributes
+    ----------
+    motion : Profile or None
+        A motion arriving then within every bound; None when there is none.
+    gap, speed : float or None
+        Without one: by how much the best motion misses ``s_end`` (length units) and its
+        speed at the arrival time; None when no motion stays in the corridor at all.
+    """
+
+    motion: Profile | None = None
+    gap: float | None = None
+    speed: float | None = None
+
+    def estimate(self, t: float, toward: float) -> float | None:
+        """Newton's estimate of the arrival boundary from ``t`` (this probe's time),
+        moving ``toward`` it (+1 later, -1 earlier); None without a gap or speed."""
+        if self.gap is None or not self.speed or self.speed <= 0:
+            return None
+        return t + toward * self.gap / self.speed
+
+
 class Infeasible(Exception):
     """No motion within the bounds stays in the corridor; the message names the binding
     constraint."""
@@ -116,7 +145,7 @@ class LegQP:
     start : Start
     s_end : float
         Where the leg ends.
-    bounds : Bounds
+    limits : Limits
     weights : Weights
     v_nominal : float
     cycle, sample_dt : float
@@ -128,17 +157,18 @@ class LegQP:
     """
 
     def __init__(self, corridor: Corridor, path: Route, start: Start, s_end: float,
-                 bounds: Bounds, weights: Weights, v_nominal: float, cycle: float,
+                 limits: Limits, weights: Weights, v_nominal: float, cycle: float,
                  sample_dt: float, solver: str = "clarabel",
                  guess: tuple[np.ndarray, np.ndarray] | None = None):
         self.corridor, self.path, self.start, self.s_end = corridor, path, start, s_end
-        self.bounds, self.weights, self.v_nominal = bounds, weights, v_nominal
+        self.limits, self.weights, self.v_nominal = limits, weights, v_nominal
         self.cycle, self.sample_dt, self.solver = cycle, sample_dt, solver
         self.solves = 0
         self.last_failure = "no arrival time tried"
         # Where the motion is expected to be, (t, s): the lateral speed caps are taken
         # around it, and every solve moves it to its own solution.
         self.guess = guess
+        self._last: _Problem | None = None
 
     # -- arrival searches ----------------------------------------------------------------
 
@@ -148,32 +178,17 @@ class LegQP:
         ``on_cycle``: arrive at a knot time (legs that another leg follows).
         """
         lower, t_max = self._window(t_min, t_max, on_cycle)
-        best = self.solve(lower)
-        if best is not None:
-            return best
-        # Steps no longer than an eighth of the window: near its end an object too fast to
-        # stop before it has only a short window of arrival times.
-        step = min(self.cycle, max((t_max - lower) / 8, 1e-3 * self.cycle))
-        t_bad, t_good = lower, None
-        while t_good is None:
-            t_try = self._round(t_bad + step, on_cycle, up=True)
-            if t_try > t_max + SAME_TIME:
-                t_try = t_max
-            best = self.solve(t_try)
-            if best is not None:
-                t_good = t_try
-            elif t_try >= t_max - SAME_TIME:
-                raise Infeasible(self.last_failure)
-            else:
-                t_bad, step = t_try, 2 * step
-        return self._bisect(t_good, best, t_bad, on_cycle)
+        probe = self._probe(lower, late=False)
+        if probe.motion is not None:
+            return self._smoothed(lower, probe.motion)
+        return self._later(lower, probe, t_max, on_cycle)
 
     def on_time(self, desired: float, t_min: float, t_max: float, on_cycle: bool) -> Profile:
         """Arrival at ``desired`` when feasible, else at the nearest feasible time.
 
-        Below ``desired`` that is the boundary between the earliest arrival and it (found by
-        bisection); above it, steps that double from one cycle (then bisection), as far as
-        the nearest one below.
+        Too early there: the earliest arrival after it. Too late: the boundary between the
+        earliest arrival and it, or a feasible time above it (doubling steps from one
+        cycle) when that is nearer.
         """
         lower, upper = self._window(t_min, t_max, on_cycle)
         desired = min(max(desired, lower), upper)
@@ -181,41 +196,105 @@ class LegQP:
         found = self.solve(target) if target > self.start.t else None
         if found is not None:
             return found
+        early = self._probe(target, late=False) if target > self.start.t else _Probe()
+        if early.motion is not None:
+            # Feasible, but the smoothing QP failed (a lateral cap or its accuracy): the
+            # probe's motion meets every bound.
+            return early.motion
+        if early.gap is not None:
+            return self._later(target, early, upper, on_cycle)
         earliest = self.earliest(t_min, t_max, on_cycle)
         t_early = float(earliest.t[-1])
         if target <= t_early:
             return earliest
-        below = self._bisect(t_early, earliest, target, on_cycle)
+        below = self._boundary(t_early, earliest, target, on_cycle, smooth=True)
         gap = target - float(below.t[-1])
         step, t_bad = self.cycle, target
         while step < gap and target + step <= t_max:
             t_try = self._round(target + step, on_cycle, up=True)
-            above = self.solve(t_try)
-            if above is not None:
-                above = self._bisect(t_try, above, t_bad, on_cycle)
+            above = self._probe(t_try, late=False)
+            if above.motion is not None:
+                above = self._boundary(t_try, above.motion, t_bad, on_cycle)
                 return above if float(above.t[-1]) - target < gap else below
             t_bad, step = t_try, 2 * step
         return below
 
-    def _bisect(self, t_good: float, best: Profile, t_bad: float, on_cycle: bool) -> Profile:
+    def _later(self, t_bad: float, probe: _Probe, t_max: float, on_cycle: bool) -> Profile:
+        """The earliest feasible arrival after ``t_bad`` (too early, ``probe`` there):
+        the reach LP's estimate of where it lies (else steps that double from a cycle)
+        until one is feasible, then the boundary between the two."""
+        step = min(self.cycle, max((t_max - t_bad) / 8, 1e-3 * self.cycle))
+        tol = self._tolerance(on_cycle)
+        while True:
+            estimate = probe.estimate(t_bad, 1.0)
+            t_try = t_bad + step if estimate is None else max(estimate + 0.5 * tol, t_bad + tol)
+            t_try = min(self._round(t_try, on_cycle, up=True), t_max)
+            if t_try <= t_bad + SAME_TIME:
+                raise Infeasible(self.last_failure)
+            found = self._probe(t_try, late=False)
+            if found.motion is not None:
+                return self._boundary(t_try, found.motion, t_bad, on_cycle, bad=probe)
+            if t_try >= t_max - SAME_TIME:
+                raise Infeasible(self.last_failure)
+            t_bad, probe = t_try, found
+            if estimate is None:
+                step *= 2
+
+    def _boundary(self, t_good: float, best: Profile, t_bad: float, on_cycle: bool,
+                  bad: _Probe | None = None, smooth: bool = False) -> Profile:
         """The feasible arrival nearest to ``t_bad`` (infeasible) from ``t_good``
-        (feasible, with solution ``best``), by bisection."""
-        tol = (1.0 if on_cycle else _BISECT_CYCLES) * self.cycle
+        (feasible, ``best`` a motion arriving then; ``smooth``: already the smoothing
+        QP's), smoothed.
+
+        Each step tries where the reach LP at ``t_bad`` puts the boundary (Newton's step
+        on its gap, aimed half a tolerance past it); when that is not inside the bracket,
+        the point a tolerance short of ``t_good``, once; else bisection.
+        """
+        tol = self._tolerance(on_cycle)
+        late = t_bad > t_good
+        toward = -1.0 if late else 1.0
+        bad = bad if bad is not None else self._probe(t_bad, late)
+        certified = False
+
+        def inside(t: float) -> bool:
+            return min(t_bad, t_good) + SAME_TIME < t < max(t_bad, t_good) - SAME_TIME
+
         while abs(t_good - t_bad) > tol + SAME_TIME:
-            mid = self._round(0.5 * (t_bad + t_good), on_cycle, up=False)
-            if abs(mid - t_bad) < SAME_TIME or abs(mid - t_good) < SAME_TIME:
-                break
-            candidate = self.solve(mid)
-            if candidate is None:
-                t_bad = mid
+            estimate = bad.estimate(t_bad, toward)
+            mid = None
+            if estimate is not None:
+                guess = self._round(estimate + 0.5 * toward * tol, on_cycle, up=not late)
+                if inside(guess):
+                    mid = guess
+                elif not certified and abs(estimate - t_good) <= tol:
+                    certified = True
+                    guess = self._round(t_good - toward * tol, on_cycle, up=not late)
+                    mid = guess if inside(guess) else None
+            if mid is None:
+                mid = self._round(0.5 * (t_bad + t_good), on_cycle, up=False)
+                if not inside(mid):
+                    break
+            probe = self._probe(mid, late)
+            if probe.motion is None:
+                t_bad, bad = mid, probe
             else:
-                t_good, best = mid, candidate
-        return best
+                t_good, best, smooth = mid, probe.motion, False
+        return best if smooth else self._smoothed(t_good, best)
+
+    def _smoothed(self, t_arr: float, motion: Profile) -> Profile:
+        """The smoothing QP's motion arriving at ``t_arr``, else ``motion`` (a probe's,
+        arriving then within every bound) when the QP fails there."""
+        smooth = self.solve(t_arr)
+        return smooth if smooth is not None else motion
+
+    def _tolerance(self, on_cycle: bool) -> float:
+        """How close a search brackets an arrival boundary, seconds."""
+        return (1.0 if on_cycle else _BISECT_CYCLES) * self.cycle
 
     def _window(self, t_min: float, t_max: float, on_cycle: bool) -> tuple[float, float]:
         """Arrival times that the free path allows within ``[t_min, t_max]`` (closed forms
         under ``a_max`` and the speed limits; corridor and jerk only shrink it)."""
-        length, b = self.s_end - self.start.s, self.bounds
+        length, b = self.s_end - self.start.s, self.limits
         lower = max(t_min, self.start.t + free_path_time(length, self.start.v, b.v_max,
                                                           b.a_max))
         upper = min(t_max, self.start.t + free_path_latest(length, self.start.v, b.v_min,
@@ -236,9 +315,36 @@ class LegQP:
 
     def solve(self, t_arr: float) -> Profile | None:
         """The optimal motion arriving at ``s_end`` at ``t_arr``, or None if infeasible."""
+        return self._rounds(t_arr)
+
+    def _probe(self, t_arr: float, late: bool) -> _Probe:
+        """The reach LP at ``t_arr``: whether a motion in the corridor arrives then, and
+        if not, by how much the furthest (``late`` False) or the least advanced (``late``
+        True) one misses ``s_end`` and its speed there.
+
+        Its lateral caps are those around the expected motion. A motion that arrives but
+        breaks ``a_lat_max`` where it actually is (the LP's motion rides its bounds, so
+        the caps would chase it) is decided by the smoothing QP, whose caps settle.
+        """
+        problem = self._problem(self._intervals(t_arr))
+        x = problem.solve(late)
+        if x is None:
+            self.last_failure = problem.failure
+            return _Probe()
+        miss = problem.miss(x, late)
+        if miss > 0:
+            return _Probe(gap=miss, speed=problem.end_speed(x))
+        profile = problem.profile(x)
+        if not problem.settled(profile):
+            return _Probe(self.solve(t_arr))
+        return _Probe(profile if problem.holds(profile) else self._fail(problem))
+
+    def _rounds(self, t_arr: float) -> Profile | None:
+        """The smoothing QP, re-taking the lateral caps around its solution until they
+        settle."""
         h = self._intervals(t_arr)
         for _ in range(_LATERAL_ROUNDS):
-            problem = _Problem(self, h)
+            problem = self._problem(h)
             x = problem.solve()
             if x is None:
                 self.last_failure = problem.failure
@@ -250,6 +356,17 @@ class LegQP:
                 return profile if problem.holds(profile) else self._fail(problem)
         self.last_failure = "lateral acceleration: the speed caps on arcs did not settle"
         return None
+
+    def _problem(self, h: np.ndarray) -> _Problem:
+        """The problem of knots ``h``: the last one again when neither its knots nor its
+        lateral caps changed (a probe, then the smoothing QP at the same arrival)."""
+        problem = _Problem(self, h)
+        last = self._last
+        if (last is not None and last.h.size == h.size and np.array_equal(last.h, h)
+                and np.array_equal(last.caps, problem.caps)):
+            return last
+        self._last = problem
+        return problem
 
     def _fail(self, problem: _Problem) -> None:
         self.last_failure = problem.failure
@@ -306,6 +423,8 @@ class _Problem:
                                        + [[self.n - 1]]).astype(int)
         self.sample_tau = np.concatenate(per + [[h[-1]]])
         self.caps = self._lateral_caps()
+        self._system: tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool | None = None
+        self.warm: np.ndarray | None = None
 
     # -- linear maps from x = [s_0..s_n, v_0..v_n, a_0..a_n] ---------------------------
 
@@ -329,13 +448,13 @@ class _Problem:
 
     def _window(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The stretch a motion near positions ``s`` may use: half a cycle at ``v_max``."""
-        reach = 0.5 * self.qp.bounds.v_max * self.qp.cycle
+        reach = 0.5 * self.qp.limits.v_max * self.qp.cycle
         return s - reach, s + reach
 
     def _lateral_caps(self) -> np.ndarray:
         """Speed caps per sample from the largest curvature around the expected positions
         (the previous solution or the traced path, else constant speed to the goal)."""
-        b, qp = self.qp.bounds, self.qp
+        b, qp = self.qp.limits, self.qp
         if b.a_lat_max is None:
             return np.full(self.sample_k.size, np.inf)
         t = self._sample_times()
@@ -349,7 +468,7 @@ class _Problem:
         """Whether ``profile`` keeps ``a_lat_max`` where it actually is: over each sample
         interval, its peak speed squared times the largest curvature of the stretch it
         covers (what ``tigrid verify`` checks). Always true without ``a_lat_max``."""
-        b = self.qp.bounds
+        b = self.qp.limits
         if b.a_lat_max is None:
             return True
         k, tau = self.sample_k, self.sample_tau
@@ -368,8 +487,61 @@ class _Problem:
 
     # -- solve -------------------------------------------------------------------------
 
-    def solve(self) -> np.ndarray | None:
-        qp, b, n, m = self.qp, self.qp.bounds, self.n, self.n + 1
+    def solve(self, late: bool | None = None) -> np.ndarray | None:
+        """The smoothing QP's solution (``late`` None), or the reach LP's: the motion
+        furthest along at the arrival time with ``s_N <= s_end`` (``late`` False) or the
+        least advanced with ``s_N >= s_end`` (True). None when infeasible (``failure``
+        says why). The constraints are built once and shared by both."""
+        if self._system is None:
+            self._system = self._constraints()
+        if self._system is False:
+            return None
+        A, low, high = self._system
+        qp = self.qp
+        if late is None:
+            P, q = self._objective()
+        else:
+            low, high = low.copy(), high.copy()
+            last = int(qp.corridor.column(self.t[-1]))
+            shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
+            if late:
+                low[self.goal_row], high[self.goal_row] = qp.s_end, qp.corridor.hi[last] - shrink
+            else:
+                low[self.goal_row], high[self.goal_row] = qp.corridor.lo[last] + shrink, qp.s_end
+            m = self.n + 1
+            P = sp.diags(np.concatenate([np.full(m, QP_REGULARISATION), np.zeros(2 * m)]),
+                         format="csc")
+            q = np.zeros(3 * m)
+            q[self.n] = 1.0 if late else -1.0
+        # The reach LPs always run on Clarabel: OSQP (ADMM) does not reach these accuracies
+        # on a linear programme; the QP runs on the chosen solver, OSQP warm-started from
+        # the last reach LP's motion at the same arrival.
+        solver = qp.solver if late is None else "clarabel"
+        x, culprit = _solve(P, q, A, low, high, solver, self.warm if late is None else None)
+        qp.solves += 1
+        if x is None:
+            self.failure = self._describe(self.labels[culprit] if culprit is not None else None)
+        elif late is not None:
+            self.warm = x
+        return x
+
+    def miss(self, x: np.ndarray, late: bool | None) -> float:
+        """How far a reach LP's motion ``x`` ends short of (``late`` False) or beyond
+        (True) ``s_end``, beyond the solver's accuracy; 0 when it arrives (and for the
+        QP)."""
+        if late is None:
+            return 0.0
+        gap = (x[self.n] - self.qp.s_end) if late else (self.qp.s_end - x[self.n])
+        return float(gap) if gap > QP_REACH_RTOL * max(self.qp.s_end, 1.0) else 0.0
+
+    def end_speed(self, x: np.ndarray) -> float:
+        """The speed at the last knot of solution ``x``."""
+        return float(x[2 * self.n + 1])
+
+    def _constraints(self) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool:
+        """``(A, low, high)`` of every constraint, the goal row ``s_N = s_end``; False
+        when the corridor alone rules the arrival out (``failure`` says where)."""
+        qp, b, n, m = self.qp, self.qp.limits, self.n, self.n + 1
         h = self.h
         rows, lo, hi, labels = [], [], [], []
 
@@ -397,6 +569,7 @@ class _Problem:
         add(eye[[m]], qp.start.v, qp.start.v, "start")
         if qp.start.a is not None:
             add(eye[[2 * m]], qp.start.a, qp.start.a, "start")
+        self.goal_row = sum(block.shape[0] for block in rows)
         add(eye[[n]], qp.s_end, qp.s_end, "goal")
         # Speed at every sample, with room for the bump a jerk makes between samples.
         j_bound = b.j_max if b.j_max is not None else 2 * b.a_max / float(h.min())
@@ -419,25 +592,18 @@ class _Problem:
         if np.any(c_lo > c_hi):
             bad = int(np.argmax(c_lo > c_hi))
             self.failure = self._describe(("corridor", int(columns[bad]), times[bad]))
-            return None
+            return False
         last = int(qp.corridor.column(self.t[-1]))
         if not qp.corridor.lo[last] <= qp.s_end <= qp.corridor.hi[last]:
             self.failure = self._describe(("corridor", last, self.t[-1]))
-            return None
+            return False
         if times.size:
             ck = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, n - 1)
             shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
             add(self._rows(ck, times - self.t[ck], "s"), c_lo + shrink, c_hi - shrink,
                 [("corridor", int(c), float(tc)) for c, tc in zip(columns, times, strict=True)])
-        A = sp.vstack(rows, format="csc")
-        low, high = np.concatenate(lo), np.concatenate(hi)
-        P, q = self._objective()
         self.labels = labels
-        x, culprit = _solve(P, q, A, low, high, qp.solver)
-        qp.solves += 1
-        if x is None:
-            self.failure = self._describe(labels[culprit] if culprit is not None else None)
-        return x
+        return sp.vstack(rows, format="csc"), np.concatenate(lo), np.concatenate(hi)
 
     def _objective(self) -> tuple[sp.csc_matrix, np.ndarray]:
         qp, n, m, h = self.qp, self.n, self.n + 1, self.h
@@ -463,7 +629,7 @@ class _Problem:
     def profile(self, x: np.ndarray) -> Profile:
         """Re-integrate ``x``'s accelerations exactly from the fixed start."""
         qp, m, h = self.qp, self.n + 1, self.h
-        a = np.clip(x[2 * m:], -qp.bounds.a_max, qp.bounds.a_max)
+        a = np.clip(x[2 * m:], -qp.limits.a_max, qp.limits.a_max)
         if qp.start.a is not None:
             a[0] = qp.start.a
         v = qp.start.v + np.concatenate([[0.0], np.cumsum(h * (a[:-1] + a[1:]) / 2)])
@@ -479,7 +645,7 @@ class _Problem:
 
     def holds(self, profile: Profile) -> bool:
         """Whether the re-integrated motion meets every bound exactly (at the samples)."""
-        qp, b = self.qp, self.qp.bounds
+        qp, b = self.qp, self.qp.limits
         k, tau = self.sample_k, self.sample_tau
         v = profile.v[k] + tau * (profile.a[k] + 0.5 * profile.jerk[k] * tau)
         s = self._sample_s(profile)
@@ -500,7 +666,7 @@ class _Problem:
         return bool(ok)
 
     def _describe(self, label) -> str:
-        qp, b = self.qp, self.qp.bounds
+        qp, b = self.qp, self.qp.limits
         if label is None or label in ("dynamics", "start", "goal"):
             return (f"no motion within v in [{b.v_min:g}, {b.v_max:g}], |a| <= {b.a_max:g}"
                     + (f", |j| <= {b.j_max:g}" if b.j_max is not None else "")
@@ -532,10 +698,13 @@ def _caps(path: Route, s_lo: np.ndarray, s_hi: np.ndarray, a_lat_max: float) -> 
                         np.inf)
 
 
-def _solve(P, q, A, low, high, solver: str):
-    """Solve ``min x'Px/2 + q'x`` s.t. ``low <= Ax <= high``: (x or None, culprit row)."""
+def _solve(P, q, A, low, high, solver: str, warm: np.ndarray | None = None):
+    """Solve ``min x'Px/2 + q'x`` s.t. ``low <= Ax <= high``: (x or None, culprit row).
+
+    ``warm``: a starting point for OSQP (Clarabel, an interior-point method, has none).
+    """
     if solver == "osqp":
-        return _solve_osqp(P, q, A, low, high)
+        return _solve_osqp(P, q, A, low, high, warm)
     return _solve_clarabel(P, q, A, low, high)
 
 
@@ -562,13 +731,15 @@ def _solve_clarabel(P, q, A, low, high):
     return None, int(order[int(np.argmax(z))]) if z.size else None
 
 
-def _solve_osqp(P, q, A, low, high):
+def _solve_osqp(P, q, A, low, high, warm):
     import osqp
 
     problem = osqp.OSQP()
     problem.setup(P=sp.csc_matrix(P), q=q, A=sp.csc_matrix(A), l=low, u=high, verbose=False,
                   polishing=True, eps_abs=QP_SOLVER_EPS, eps_rel=QP_SOLVER_EPS,
-                  max_iter=200_000)
+                  max_iter=200_000, warm_starting=warm is not None)
+    if warm is not None:
+        problem.warm_start(x=warm)
     result = problem.solve(raise_error=False)
     status = str(result.info.status).lower()
     if "solved" in status and "inaccurate" not in status and "un" not in status:

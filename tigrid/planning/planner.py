@@ -40,7 +40,7 @@ from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Sce
 from tigrid.model.settings import DEFAULT_CELLS, ProfileKind, Settings
 from tigrid.planning import budget, eikonal, reach
 from tigrid.planning.corridor import Corridor, corridor
-from tigrid.planning.optimal import Bounds, Infeasible, LegQP, Start, Weights, free_path_time
+from tigrid.planning.optimal import Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
 from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances, relevant_many
 from tigrid.planning.trace import trace
@@ -351,7 +351,7 @@ class _ObjectPlanner:
         self.settings, self.timings = settings, timings
         self.broad_phase = broad_phase
         self.path: Route = path_of(obj)
-        self.limits = Limits(obj.v_min, obj.v_max, obj.a_max)
+        self.limits = Limits.of(obj)
         self.desired = desired_arrival(obj)
         budget.check_sizes(scenario, settings, obj, obstacles)
         self.grid = object_grid(settings, obj, obstacles)
@@ -421,12 +421,14 @@ class _ObjectPlanner:
                                 cycle=self.settings.control_cycle, preview=preview,
                                 s_end=s_end,
                                 t_limit=self.t_limit + self.path.length / self.obj.v_max)
-            self.timings["profile_s"] += time.perf_counter() - clock
+            elapsed = time.perf_counter() - clock
+            self.timings["profile_s"] += elapsed
             if profile is None:
                 raise _Blocked(f"the velocity profile does not reach s={s_end:g} by "
                                f"t={self.t_limit:g} s (the planning horizon)")
             profiles.append(profile)
-            legs.append(leg)
+            legs.append(dataclasses.replace(leg, grid=dataclasses.replace(leg.grid,
+                                                                          profile_s=elapsed)))
             t_a, s_a, v_a = float(profile.t[-1]), float(profile.s[-1]), float(profile.v[-1])
             a_a = float(profile.a[-1] + profile.jerk[-1] * (profile.t[-1] - profile.t[-2]))
         return join(profiles), legs
@@ -437,9 +439,8 @@ class _ObjectPlanner:
         final = s_end >= self.path.length - SAME_POINT
         if s_end - start.s < 0.5 * start.v * settings.control_cycle:
             return _coast(start, s_end)
-        bounds = Bounds(obj.v_min, obj.v_max, obj.a_max, obj.j_max, obj.a_lat_max)
         weights = Weights(settings.weight_speed, settings.weight_accel, settings.weight_jerk)
-        qp = LegQP(leg.corridor, self.path, start, s_end, bounds,
+        qp = LegQP(leg.corridor, self.path, start, s_end, self.limits,
                    weights, obj.speed, settings.control_cycle, settings.sample_dt,
                    guess=(leg.speed_path[:, 1], leg.speed_path[:, 0]))
         t_min = start.t
@@ -461,7 +462,7 @@ class _ObjectPlanner:
         # acceleration, then v_max) when that motion is collision-free: try its corridor.
         direct = _free_optimal_path(leg.stg, start, s_end, obj.v_max, obj.a_max)
         if direct is not None:
-            other = LegQP(corridor(leg.stg, direct), self.path, start, s_end, bounds,
+            other = LegQP(corridor(leg.stg, direct), self.path, start, s_end, self.limits,
                           weights, obj.speed, settings.control_cycle, settings.sample_dt,
                           guess=(direct[:, 1], direct[:, 0]))
             try:

@@ -21,16 +21,30 @@ import numpy as np
 
 from tigrid.model.geometry import Route
 from tigrid.model.plan import Samples
+from tigrid.model.scenario import ObjectSpec
 from tigrid.tolerances import COUNT, CREEP_RTOL, SAME_TIME
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Speed and acceleration limits of one object (length units, seconds)."""
+    """The kinematic limits of one object (length units, seconds), for both profiles.
+
+    ``j_max`` and ``a_lat_max`` (None: no limit) bind the optimal profile
+    (``planning.optimal``); the paper's tracker keeps ``v_min``, ``v_max`` and ``a_max``
+    (a scenario that gives ``j_max`` with ``profile = "paper"`` is refused before
+    planning: constant acceleration per cycle has unbounded jerk).
+    """
 
     v_min: float
     v_max: float
     a_max: float
+    j_max: float | None = None
+    a_lat_max: float | None = None
+
+    @classmethod
+    def of(cls, obj: ObjectSpec) -> Limits:
+        """The limits a controllable object's scenario entry gives."""
+        return cls(obj.v_min, obj.v_max, obj.a_max, obj.j_max, obj.a_lat_max)
 
 
 @dataclass(frozen=True)

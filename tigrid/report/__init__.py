@@ -321,13 +321,15 @@ def grids_table(plan: Plan, units) -> pd.DataFrame:
             rows.append({"object": obj.name, "leg": "whole path (no front solved)",
                          f"s range [{length}]": "-", f"ds [{length}]": obj.grid.ds,
                          "dt [s]": math.nan, "horizon [s]": obj.grid.horizon,
-                         "grid (s × t)": "-", "solver": "-"})
+                         "grid (s × t)": "-", "solver": "-", "profile [ms]": math.nan})
         for n, leg in enumerate(legs):
             rows.append({"object": obj.name, "leg": f"{n + 1} of {len(legs)}",
                          f"s range [{length}]": f"{leg.s0:.2f} to {leg.s1:.2f}",
                          f"ds [{length}]": leg.ds, "dt [s]": leg.dt,
                          "horizon [s]": leg.horizon, "grid (s × t)": f"{leg.n_s} × {leg.n_t}",
-                         "solver": leg.solver.value})
+                         "solver": leg.solver.value,
+                         "profile [ms]": (math.nan if leg.profile_s is None
+                                          else 1e3 * leg.profile_s)})
     return pd.DataFrame(rows)
 
 

@@ -12,7 +12,9 @@ Per robot and profile:
 - ``earliest``: tigrid's arrival / the reference's earliest (within 2%: ratio <= 1.02);
 - ``on_time``: tigrid's |arrival - desired| minus the reference's best (within 0.1 s);
 - infeasible where the reference found a motion (a false infeasible);
-- the profile stage's time (``profile_s`` of the plan's timings).
+- the profile stage's time: per plan (``profile_s`` of the plan's timings: every leg of
+  every attempt of every robot) and per leg (``profile_s`` of each leg the plan records,
+  every controllable object's).
 
 Benchmarks are scripts: nothing here asserts.
 """
@@ -64,6 +66,9 @@ def bench_quality(count: int, seed: int = 0,
                 row[f"{objective}_status"] = obj.status.value
                 row[f"{objective}_arrival"] = obj.arrival if feasible else math.nan
                 row[f"{objective}_profile_s"] = result.timings.get("profile_s", math.nan)
+                row[f"{objective}_leg_profile_ms"] = tuple(
+                    round(1e3 * leg.profile_s, 3) for o in result.objects
+                    for leg in o.leg_grids if leg.profile_s is not None)
             rows.append(row)
         if progress:
             progress(f"seed {n}: reference {ref_s:.1f} s")
@@ -95,5 +100,17 @@ def summary(table: pd.DataFrame) -> pd.DataFrame:
             "false_infeasible": false_inf,
             "profile_ms_median": round(1e3 * float(pd.concat(
                 [rows["earliest_profile_s"], rows["on_time_profile_s"]]).median()), 1),
+            **_per_leg(rows),
         })
     return pd.DataFrame(out)
+
+
+def _per_leg(rows: pd.DataFrame) -> dict[str, str]:
+    """The profile stage's milliseconds per leg: median (quartiles) per objective."""
+    out = {}
+    for objective in ("earliest", "on_time"):
+        ms = pd.Series([t for legs in rows[f"{objective}_leg_profile_ms"] for t in legs],
+                       dtype=float)
+        out[f"{objective}_ms_per_leg"] = (f"{ms.median():.0f} ({ms.quantile(0.25):.0f}-"
+                                          f"{ms.quantile(0.75):.0f})" if ms.size else "-")
+    return out
