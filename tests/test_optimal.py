@@ -2,6 +2,8 @@
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -234,3 +236,27 @@ def test_lateral_limit_slows_the_object_on_arcs_only():
     on_arc = route.curvature(obj.samples.s) > 0
     assert obj.samples.v[on_arc].max() <= math.sqrt(5.0 * 20.0)
     assert obj.samples.v[~on_arc].max() > 20.0
+
+
+def test_paper_profile_with_j_max_is_refused_before_planning(tmp_path):
+    # The paper's profile holds the acceleration constant per cycle: its jerk is unbounded
+    # wherever the acceleration changes, so j_max could never be met (every plan of it
+    # used to end infeasible). It is refused with one line, in the file and as override.
+    raw = {"name": "jerk", "object": [_robot(j_max=5.0), _far()]}
+    with pytest.raises(ScenarioError, match=r"^f.toml: object 'robot': key 'j_max': profile = "
+                                            r"\"paper\" holds the acceleration constant"):
+        parse_scenario(raw | {"planning": {"profile": "paper"}}, "f.toml")
+    scenario = parse_scenario(raw, "f.toml")
+    with pytest.raises(ScenarioError, match=r"^f.toml \(override\): object 'robot': key 'j_max'"):
+        plan(scenario, profile="paper")
+    path = tmp_path / "jerk.toml"
+    path.write_text(
+        'name = "jerk"\n[[object]]\nname = "robot"\ncontrollable = true\npriority = 1\n'
+        'radius = 2.0\nspeed = 10.0\nv_max = 30.0\na_max = 10.0\nj_max = 5.0\n'
+        'start = [0.0, 0.0]\npath = [{line = [100.0, 0.0]}]\n')
+    run = subprocess.run([sys.executable, "-m", "tigrid", "plan", str(path), "--profile",
+                          "paper", "-o", str(tmp_path / "p.json")],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert run.stderr.count("\n") == 1 and "key 'j_max'" in run.stderr
+    assert "Traceback" not in run.stderr

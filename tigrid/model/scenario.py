@@ -17,7 +17,7 @@ from typing import Any
 
 from tigrid.errors import ScenarioError, describe
 from tigrid.files import read_text
-from tigrid.model.settings import AfterGoal, Objective, Regions, Settings, Solver
+from tigrid.model.settings import AfterGoal, Objective, ProfileKind, Regions, Settings, Solver
 from tigrid.tolerances import SAME_POINT
 from tigrid.units import LENGTHS, Units
 
@@ -173,7 +173,27 @@ def parse_scenario(data: dict, source: str = "<dict>") -> Scenario:
     units = _parse_units(data.get("units", {}), _Where(source, "[units]"), top)
     objects = tuple(_parse_object(t, i, source) for i, t in enumerate(tables))
     _check_objects(objects, top)
+    check_profile(objects, planning, source)
     return Scenario(name, description, planning, objects, source, units)
+
+
+def check_profile(objects: tuple[ObjectSpec, ...], settings: Settings, source: str) -> None:
+    """Refuse ``j_max`` under ``profile = "paper"`` (ScenarioError, one line).
+
+    The paper's profile holds the acceleration constant within each control cycle, so its
+    jerk is unbounded at every cycle boundary where the acceleration changes: no plan of
+    it could meet ``j_max``. ``source`` names where the profile came from (the file, or
+    an override).
+    """
+    if settings.profile is not ProfileKind.PAPER:
+        return
+    for obj in objects:
+        if obj.controllable and obj.j_max is not None:
+            raise ScenarioError(
+                f"{source}: object '{obj.name}': key 'j_max': profile = \"paper\" holds the "
+                f"acceleration constant per control cycle (unbounded jerk at every change), "
+                f"so it cannot honour j_max = {obj.j_max:g}: use profile = \"optimal\" or "
+                f"remove j_max")
 
 
 # ----------------------------------------------------------------------------- messages

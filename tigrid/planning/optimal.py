@@ -39,12 +39,12 @@ motion misses the goal and how fast it goes at the arrival time: Newton's step
 to bracket it) replaces most bisection steps, and bisection remains where it leaves the
 bracket. On the first 12 scenarios of the random family an ``earliest`` leg takes a
 median of 6 solves (LPs and QPs) instead of 13 with bisection by QPs, and the QP is
-solved once, at the arrival found, on the constraint matrices the last LP built there. Every solution is re-integrated
-from the fixed start with its accelerations clipped to ``a_max``, so the dynamics hold
-exactly; the bounds hold to the solver's accuracy plus the small tightening
-``tolerances.QP_TIGHTEN_RTOL``, and the result is checked against every bound before it
-is returned (when the smoothing QP fails where the LP found a motion, that motion is
-used: it meets every bound too).
+solved once, at the arrival found, on the constraint matrices the last LP built there.
+Every solution is re-integrated from the fixed start with its accelerations clipped to
+``a_max``, so the dynamics hold exactly; the bounds hold to the solver's accuracy plus
+the small tightening ``tolerances.QP_TIGHTEN_RTOL``, and the result is checked against
+every bound before it is returned (when the smoothing QP fails where the LP found a
+motion, that motion is used: it meets every bound too).
 
 Solver: Clarabel (interior point) by default: it solves these QPs to ~1e-8 and detects
 infeasibility reliably; it has no warm start. OSQP (ADMM, ``solver="osqp"``) is

@@ -36,7 +36,15 @@ from tigrid.check.verify import check_object, encounters, object_motion
 from tigrid.errors import PlanningError, ScenarioError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
 from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
-from tigrid.model.scenario import AfterGoal, Objective, ObjectSpec, Regions, Scenario, Solver
+from tigrid.model.scenario import (
+    AfterGoal,
+    Objective,
+    ObjectSpec,
+    Regions,
+    Scenario,
+    Solver,
+    check_profile,
+)
 from tigrid.model.settings import DEFAULT_CELLS, ProfileKind, Settings
 from tigrid.planning import budget, eikonal, reach
 from tigrid.planning.corridor import Corridor, corridor
@@ -166,6 +174,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
                                           objective=objective, regions=regions, ds=ds,
                                           horizon=horizon, profile=profile,
                                           max_cells=max_cells)
+    check_profile(scenario.objects, settings, f"{scenario.source} (override)")
     _check_sizes(scenario, settings)
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()

@@ -185,12 +185,38 @@ def samples(profile: Profile, path: Route, start_time: float,
     t = np.append(start_time + i * sample_dt, profile.t[-2] + tau_end)
     tau = np.append((i - n[:-1] * per_cycle) * sample_dt, tau_end)
     a0, j = profile.a[n], profile.jerk[n]
-    s = profile.s[n] + tau * (profile.v[n] + tau * (0.5 * a0 + tau * j / 6.0))
-    v = profile.v[n] + tau * (a0 + 0.5 * j * tau)
     a = a0 + j * tau
+    if np.any(a != 0) or np.any(j != 0):
+        s, v = _stepped(t, a, j, float(profile.s[0]), float(profile.v[0]))
+    else:
+        # Constant speed (the nominal motion): the closed form, exactly the nominal.
+        s = profile.s[n] + tau * profile.v[n]
+        v = profile.v[n].astype(float)
     s[-1] = profile.s_end
     xy = path.position(s)
     return Samples(t, s, v, a, xy[..., 0], xy[..., 1], path.heading(s), j)
+
+
+def _stepped(t: np.ndarray, a: np.ndarray, j: np.ndarray, s0: float,
+             v0: float) -> tuple[np.ndarray, np.ndarray]:
+    """``s`` and ``v`` at the sample times ``t``, each from the previous sample's by the
+    step's own polynomial, in the order ``tigrid verify`` evaluates it.
+
+    From the cycle's knot instead, a slow sample is a difference of large knot terms
+    (``v_k + tau a_k`` with ``v_k`` >> ``v``), whose rounding exceeds what the verifier
+    allows a step of that size (seed 36 of the random family stopped at 0.008 m/s
+    between an obstacle and its own path was declared infeasible for it). Stepping
+    drifts from the knots by a few units of rounding per step, far below every bound's
+    tolerance, and the planner verifies the samples themselves.
+    """
+    h = np.diff(t).tolist()
+    a_list, j_list = a.tolist(), j.tolist()
+    s, v = [s0], [v0]
+    for k, hk in enumerate(h):
+        sk, vk, ak, jk = s[-1], v[-1], a_list[k], j_list[k]
+        s.append(sk + hk * (vk + hk * (0.5 * ak + hk * jk / 6.0)))
+        v.append(vk + hk * (ak + 0.5 * hk * jk))
+    return np.array(s), np.array(v)
 
 
 def _arrival_in_last_cycle(profile: Profile) -> float:
