@@ -188,6 +188,7 @@ def samples(profile: Profile, path: Route, start_time: float,
     a = a0 + j * tau
     if np.any(a != 0) or np.any(j != 0):
         s, v = _stepped(t, a, j, float(profile.s[0]), float(profile.v[0]))
+        _end_at(t, s, v, a, j, profile.s_end)
     else:
         # Constant speed (the nominal motion): the closed form, exactly the nominal.
         s = profile.s[n] + tau * profile.v[n]
@@ -217,6 +218,25 @@ def _stepped(t: np.ndarray, a: np.ndarray, j: np.ndarray, s0: float,
         s.append(sk + hk * (vk + hk * (0.5 * ak + hk * jk / 6.0)))
         v.append(vk + hk * (ak + 0.5 * hk * jk))
     return np.array(s), np.array(v)
+
+
+def _end_at(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
+            s_end: float) -> None:
+    """Move the last sample (in place) to where the stepped motion reaches ``s_end``:
+    Newton steps on the last step's polynomial from the sample before it, then its
+    ``v`` and ``a`` from that step (the stepping's drift, summed over thousands of
+    samples, is more than the verifier allows the last step alone)."""
+    s0, v0, a0, j0 = float(s[-2]), float(v[-2]), float(a[-2]), float(j[-2])
+    h = float(t[-1] - t[-2])
+    for _ in range(3):
+        speed = v0 + h * (a0 + 0.5 * h * j0)
+        if not speed > 0:
+            break
+        h -= (s0 + h * (v0 + h * (0.5 * a0 + h * j0 / 6.0)) - s_end) / speed
+    t[-1] = t[-2] + h
+    h = float(t[-1] - t[-2])
+    v[-1] = v0 + h * (a0 + 0.5 * h * j0)
+    a[-1] = a0 + j0 * h
 
 
 def _arrival_in_last_cycle(profile: Profile) -> float:
