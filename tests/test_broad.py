@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from untimed import untimed
 
 from tigrid.check import broad
 from tigrid.check.conflicts import pair_conflicts
@@ -151,9 +152,8 @@ def test_plans_are_identical_with_and_without_the_broad_phase(scenarios_dir, sou
         scenario = parse_scenario(fleet(1, robots=3, obstacles=6, density="dense"))
     else:
         scenario = load_scenario(scenarios_dir / source)
-    fast = plan(scenario).plan.to_dict()
-    brute = plan(scenario, broad_phase=False).plan.to_dict()
-    del fast["timings"], brute["timings"]
+    fast = untimed(plan(scenario).plan.to_dict())
+    brute = untimed(plan(scenario, broad_phase=False).plan.to_dict())
     assert fast == brute
     planned = [o for o in brute["objects"] if o["status"] == "planned"]
     assert planned, "the scenario must exercise the planner, not only the nominal check"

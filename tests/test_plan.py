@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from untimed import untimed
 
 from tigrid.check.verify import encounter, object_motion, verify_plan
 from tigrid.model.geometry import path_of
@@ -175,10 +176,8 @@ def test_same_plan_every_run(scenarios_dir):
     scenario = load_scenario(scenarios_dir / "paper_example2.toml")
     a, b = plan(scenario).plan.to_dict(), plan(scenario).plan.to_dict()
     # Timings differ from run to run: the stages' and each leg's profile stage.
-    a.pop("timings"), b.pop("timings")
-    for leg in [leg for run in (a, b) for obj in run["objects"] for leg in obj.get("legs", [])]:
-        assert leg.pop("profile_s") >= 0
-    assert a == b
+    assert all(leg["profile_s"] >= 0 for obj in a["objects"] for leg in obj.get("legs", []))
+    assert untimed(a) == untimed(b)
 
 
 def test_plan_round_trips_through_json(paper_plans):
@@ -369,12 +368,11 @@ def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstac
 
     scenario = parse_scenario(fleet(1, robots=6, obstacles=obstacles, density="dense"))
     assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [6]
-    together = plan(scenario).plan.to_dict()
+    together = untimed(plan(scenario).plan.to_dict())
     monkeypatch.setattr(planner, "_independent",
                         lambda scenario, settings, obj, others: np.zeros(len(others), bool))
     assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [1] * 6
-    alone = plan(scenario).plan.to_dict()
-    del together["timings"], alone["timings"]
+    alone = untimed(plan(scenario).plan.to_dict())
     assert together == alone
     statuses = {o["status"] for o in alone["objects"] if o["controllable"]}
     if obstacles:
