@@ -182,13 +182,22 @@ def test_report_folder_is_a_slug_inside_reports(name, slug):
         == "reports"
 
 
-def test_sigint_exits_130_with_one_line_and_nothing_written(tmp_path, scenarios_dir):
-    out = tmp_path / "plan.json"
+def test_sigint_exits_130_with_one_line_and_nothing_written(tmp_path):
+    from tigrid.study.families import generate, to_toml
+
+    # A dense 32-robot fleet plans for well over 3 s (a bundled scenario finished in about
+    # 3 s, so the signal could land while the process was already exiting).
+    scenario = tmp_path / "in" / "fleet.toml"
+    scenario.parent.mkdir()
+    scenario.write_text(to_toml(generate("fleet", 1, robots=32, obstacles=64,
+                                         density="dense")))
+    work = tmp_path / "work"
+    work.mkdir()
+    out = work / "plan.json"
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
-    run = subprocess.Popen([sys.executable, "-m", "tigrid", "plan",
-                            str(scenarios_dir / "crowded.toml"), "-o", str(out)],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           cwd=tmp_path, env=env)
+    run = subprocess.Popen([sys.executable, "-m", "tigrid", "plan", str(scenario), "-o",
+                            str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, cwd=work, env=env)
     time.sleep(3.0)
     run.send_signal(signal.SIGINT)
     stdout, stderr = run.communicate(timeout=120)
@@ -197,7 +206,7 @@ def test_sigint_exits_130_with_one_line_and_nothing_written(tmp_path, scenarios_
     assert run.returncode == 130, stderr
     lines = [line for line in stderr.splitlines() if not line.startswith("[Taichi]")]
     assert lines == ["tigrid: interrupted"]
-    assert list(tmp_path.iterdir()) == []
+    assert list(work.iterdir()) == []
 
 
 def test_the_report_is_inert_to_hostile_names(tmp_path, capsys):
