@@ -381,6 +381,18 @@ def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstac
         assert [o["min_clearance"] for o in alone["objects"]][1:] == [6.0] * 5
 
 
+def test_groups_are_capped(monkeypatch):
+    # Each suspended planner holds its grids until its group's fronts are solved: a lane
+    # fleet of any size plans in groups of at most MAX_GROUP.
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=7, obstacles=0, density="dense"))
+    monkeypatch.setattr(planner, "MAX_GROUP", 3)
+    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] \
+        == [3, 3, 1]
+
+
 def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
     from tigrid.planning import planner
 

@@ -55,6 +55,9 @@ from tigrid.planning.trace import trace
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
+# Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
+# on a fleet lane) until the group's fronts are solved. Two threads need no more.
+MAX_GROUP = 16
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
 # Retry schedule: (ds divisor, slow-down cells, preview divisor). The first attempt is the
 # paper's method as it stands; the later ones keep the speed path further from the regions
@@ -213,11 +216,12 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
 
 def _groups(scenario: Scenario, settings: Settings,
             broad_phase: bool) -> list[tuple[ObjectSpec, ...]]:
-    """The controllable objects in priority order, cut into runs of objects that are
-    pairwise :func:`_independent` (each alone without the broad phase)."""
+    """The controllable objects in priority order, cut into runs of at most
+    :data:`MAX_GROUP` objects that are pairwise :func:`_independent` (each alone without
+    the broad phase)."""
     groups: list[list[ObjectSpec]] = []
     for obj in scenario.controllable():
-        if (broad_phase and groups
+        if (broad_phase and groups and len(groups[-1]) < MAX_GROUP
                 and _independent(scenario, settings, obj, groups[-1]).all()):
             groups[-1].append(obj)
         else:
