@@ -260,3 +260,37 @@ def test_paper_profile_with_j_max_is_refused_before_planning(tmp_path):
     assert run.returncode == 2
     assert run.stderr.count("\n") == 1 and "key 'j_max'" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def _blocked_qp(lo, hi, owner_below, owner_above, limits, name):
+    from tigrid.planning.corridor import Corridor
+
+    path = Route((0.0, 0.0), [Line((100.0, 0.0))])
+    t = np.arange(0.0, 40.0, 0.05)
+    corridor = Corridor(t, 0.05, lo(t), hi(t), owner_below(t), owner_above(t), (name,))
+    return LegQP(corridor, path, Start(0.0, 0.0, 10.0), 100.0, limits, Weights(), 10.0,
+                 0.1, 0.01)
+
+
+def test_an_infeasible_leg_names_the_binding_constraint():
+    from tigrid.planning.optimal import Infeasible
+
+    none = lambda t: np.full(t.size, -1)  # noqa: E731
+    # Something ahead until t = 10 s at s = 30: from 10 m/s, braking at 1 m/s^2 needs 50 m.
+    ahead = _blocked_qp(lambda t: np.full(t.size, -np.inf),
+                        lambda t: np.where(t < 10.0, 30.0, np.inf), none,
+                        lambda t: np.where(t < 10.0, 0, -1), Limits(0.0, 30.0, 1.0), "ahead")
+    with pytest.raises(Infeasible, match=r"^the acceleration limit a_max=1 binds at t=0\.10 s$"):
+        ahead.earliest(0.0, 39.0, False)
+    # Chased at 20 m/s until t = 5 s, with v_max = 15: the chaser's side of the corridor.
+    chased = _blocked_qp(lambda t: np.where(t < 5.0, 20.0 * t - 1.0, -np.inf),
+                         lambda t: np.full(t.size, np.inf), lambda t: np.where(t < 5.0, 0, -1),
+                         none, Limits(0.0, 15.0, 10.0), "chaser")
+    with pytest.raises(Infeasible, match=r"^the corridor binds at t=4\.\d\d s near s=\d+\.\d "
+                                         r"\(.*\): 'chaser'$"):
+        chased.earliest(0.0, 39.0, False)
+    # With a harder brake allowed the first leg plans: the reason named what to change.
+    braking = _blocked_qp(lambda t: np.full(t.size, -np.inf),
+                          lambda t: np.where(t < 10.0, 30.0, np.inf), none,
+                          lambda t: np.where(t < 10.0, 0, -1), Limits(0.0, 30.0, 10.0), "ahead")
+    assert braking.earliest(0.0, 39.0, False).arrival > 10.0

@@ -82,6 +82,11 @@ QP_BOUND_RTOL = 1e-9
 # to the leg's length, arrives there: ten times the solver's accuracy (~1e-8 relative).
 QP_REACH_RTOL = 1e-7
 
+# A bound takes part in a QP's infeasibility certificate (planning.optimal, to name the
+# binding constraint) when its weight exceeds this fraction of the certificate's largest:
+# far above the interior-point solver's rounding (~1e-8), far below any real share.
+QP_CERTIFICATE_RTOL = 1e-6
+
 # Added to the QP's Hessian on the s variables to keep it positive definite (s is fixed
 # by the dynamics, so the optimum does not move measurably).
 QP_REGULARISATION = 1e-9

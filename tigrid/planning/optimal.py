@@ -68,6 +68,7 @@ from tigrid.planning.profile import Limits, Profile
 from tigrid.tolerances import (
     COUNT,
     QP_BOUND_RTOL,
+    QP_CERTIFICATE_RTOL,
     QP_REACH_RTOL,
     QP_REGULARISATION,
     QP_SOLVER_EPS,
@@ -728,7 +729,19 @@ def _solve_clarabel(P, q, A, low, high):
         return np.asarray(result.x), None
     z = np.abs(np.asarray(result.z))
     order = np.concatenate([eq, up, dn])
-    return None, int(order[int(np.argmax(z))]) if z.size else None
+    return None, _culprit(order, z, eq.size)
+
+
+def _culprit(rows: np.ndarray, weight: np.ndarray, n_eq: int) -> int | None:
+    """The row of ``rows`` to blame for an infeasibility certificate of weights ``weight``
+    (the first ``n_eq`` rows equalities): the heaviest bound (a limit or the corridor,
+    what a user can change) that takes part in it, else the heaviest row."""
+    if not weight.size or not np.all(np.isfinite(weight)):
+        return None
+    bounds = weight[n_eq:]
+    if bounds.size and bounds.max() > QP_CERTIFICATE_RTOL * weight.max():
+        return int(rows[n_eq + int(np.argmax(bounds))])
+    return int(rows[int(np.argmax(weight))])
 
 
 def _solve_osqp(P, q, A, low, high, warm):
@@ -744,6 +757,9 @@ def _solve_osqp(P, q, A, low, high, warm):
     status = str(result.info.status).lower()
     if "solved" in status and "inaccurate" not in status and "un" not in status:
         return np.asarray(result.x), None
-    if result.y is not None and np.all(np.isfinite(result.y)):
-        return None, int(np.argmax(np.abs(result.y)))
+    if result.y is not None:
+        eq = np.flatnonzero(low == high)
+        rest = np.flatnonzero(low != high)
+        rows = np.concatenate([eq, rest])
+        return None, _culprit(rows, np.abs(np.asarray(result.y))[rows], eq.size)
     return None, None
