@@ -294,3 +294,23 @@ def test_an_infeasible_leg_names_the_binding_constraint():
                           lambda t: np.where(t < 10.0, 30.0, np.inf), none,
                           lambda t: np.where(t < 10.0, 0, -1), Limits(0.0, 30.0, 10.0), "ahead")
     assert braking.earliest(0.0, 39.0, False).arrival > 10.0
+
+
+@pytest.mark.parametrize("objective", ["on_time"])  # earliest likewise, 20 s more
+def test_the_old_tracker_was_infeasible_where_optimal_plans(scenarios_dir, objective):
+    # Two obstacles cross close together near x = 60 and the robot has a_max = 1: the
+    # paper's tracker lags behind every speed path the front finds; the optimal profile
+    # plans the acceleration ahead, inside the corridor of the same front.
+    scenario = load_scenario(scenarios_dir / "tight_gaps.toml")
+    results = {}
+    for profile in ("paper", "optimal"):
+        run = dataclasses.replace(scenario, planning=dataclasses.replace(
+            scenario.planning, objective=type(scenario.planning.objective)(objective),
+            profile=type(scenario.planning.profile)(profile)))
+        results[profile] = (run, plan(run).plan)
+    paper = results["paper"][1].object("robot")
+    assert paper.status == "infeasible"
+    assert paper.reason.startswith("no profile within a_max=1 follows the speed paths found")
+    run, optimal = results["optimal"]
+    assert optimal.object("robot").status == "planned"
+    assert verify_plan(run, optimal) == []

@@ -427,15 +427,17 @@ class _ObjectPlanner:
                 aim = t_a + free_path_time(s_end - s_a, v_a, self.obj.v_max, self.obj.a_max)
             leg = yield from self._leg(s_a, s_end, t_a, aim, ds, slowdown_cells, goal)
             clock = time.perf_counter()
-            if preview is None:
-                profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
-            else:
-                profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
-                                cycle=self.settings.control_cycle, preview=preview,
-                                s_end=s_end,
-                                t_limit=self.t_limit + self.path.length / self.obj.v_max)
-            elapsed = time.perf_counter() - clock
-            self.timings["profile_s"] += elapsed
+            try:
+                if preview is None:
+                    profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
+                else:
+                    profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
+                                    cycle=self.settings.control_cycle, preview=preview,
+                                    s_end=s_end,
+                                    t_limit=self.t_limit + self.path.length / self.obj.v_max)
+            finally:  # an attempt that fails here took its time as well
+                elapsed = time.perf_counter() - clock
+                self.timings["profile_s"] += elapsed
             if profile is None:
                 raise _Blocked(f"the velocity profile does not reach s={s_end:g} by "
                                f"t={self.t_limit:g} s (the planning horizon)")
