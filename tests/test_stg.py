@@ -257,6 +257,20 @@ def test_bundled_scenarios_build(scenarios_dir):
             assert stg.s[-1] == pytest.approx(Route(obj.start, obj.path).length)
 
 
+def _random_robot(rng, arc_chance: float, line_chance: float | None = None) -> ObjectSpec:
+    """A robot on a random line in [0, 50]^2, then an arc (``arc_chance``), else a second
+    line (``line_chance``, when given)."""
+    start = tuple(rng.uniform(0, 50, 2))
+    path = [Line(tuple(rng.uniform(0, 50, 2)))]
+    if rng.random() < arc_chance:
+        path.append(Arc(tuple(rng.uniform(0, 50, 2)), float(rng.uniform(-270, 270))))
+    elif line_chance is not None and rng.random() < line_chance:
+        path.append(Line(tuple(rng.uniform(0, 50, 2))))
+    return ObjectSpec(name="r", controllable=True, priority=1,
+                      radius=float(rng.uniform(0.2, 3)), speed=1.0, start_time=0.0,
+                      v_max=2.0, v_min=0.0, a_max=1.0, start=start, path=tuple(path))
+
+
 def test_relevant_never_drops_a_route_that_comes_near():
     # The default horizon ignores obstacles whose route never comes near the path
     # (planning.stg.relevant, refined by halving the sampling): judged here by sampling
@@ -266,13 +280,7 @@ def test_relevant_never_drops_a_route_that_comes_near():
     rng = np.random.default_rng(7)
     kept = dropped = 0
     for _ in range(150):
-        start = tuple(rng.uniform(0, 50, 2))
-        path = [Line(tuple(rng.uniform(0, 50, 2)))]
-        if rng.random() < 0.5:
-            path.append(Arc(tuple(rng.uniform(0, 50, 2)), float(rng.uniform(-270, 270))))
-        obj = ObjectSpec(name="r", controllable=True, priority=1,
-                         radius=float(rng.uniform(0.2, 3)), speed=1.0, start_time=0.0,
-                         v_max=2.0, v_min=0.0, a_max=1.0, start=start, path=tuple(path))
+        obj = _random_robot(rng, arc_chance=0.5)
         other = NominalMotion(Route(tuple(rng.uniform(0, 50, 2)),
                                     [Line(tuple(rng.uniform(0, 50, 2)))]),
                               float(rng.uniform(0.2, 3)), "o", 1.0, 0.0)
@@ -298,15 +306,8 @@ def test_relevant_many_gives_the_answers_of_relevant():
     rng = np.random.default_rng(11)
     kept = total = 0
     for _ in range(40):
-        start = tuple(rng.uniform(0, 50, 2))
-        path = [Line(tuple(rng.uniform(0, 50, 2)))]
-        if rng.random() < 0.3:
-            path.append(Arc(tuple(rng.uniform(0, 50, 2)), float(rng.uniform(-270, 270))))
-        elif rng.random() < 0.5:
-            path.append(Line(tuple(rng.uniform(0, 50, 2))))
-        obj = ObjectSpec(name="r", controllable=True, priority=1,
-                         radius=float(rng.uniform(0.2, 3)), speed=1.0, start_time=0.0,
-                         v_max=2.0, v_min=0.0, a_max=1.0, start=start, path=tuple(path))
+        obj = _random_robot(rng, arc_chance=0.3, line_chance=0.5)
+        start, path = obj.start, obj.path
         others = []
         for _ in range(30):
             # A parallel copy of the path's first line, offset by about the thresholds.

@@ -54,10 +54,10 @@ from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances,
 from tigrid.planning.trace import trace
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
-# The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 # Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
 # on a fleet lane) until the group's fronts are solved. Two threads need no more.
 MAX_GROUP = 16
+# The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
 # Retry schedule: (ds divisor, slow-down cells, preview divisor). The first attempt is the
 # paper's method as it stands; the later ones keep the speed path further from the regions
