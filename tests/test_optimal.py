@@ -280,14 +280,17 @@ def test_an_infeasible_leg_names_the_binding_constraint():
     ahead = _blocked_qp(lambda t: np.full(t.size, -np.inf),
                         lambda t: np.where(t < 10.0, 30.0, np.inf), none,
                         lambda t: np.where(t < 10.0, 0, -1), Limits(0.0, 30.0, 1.0), "ahead")
-    with pytest.raises(Infeasible, match=r"^the acceleration limit a_max=1 binds at t=0\.10 s$"):
+    with pytest.raises(Infeasible, match=r"^the corridor binds at t=\d\.\d\d s near s=30\.0 "
+                                         r"\(30\.0, 0\.0\): 'ahead', and the acceleration "
+                                         r"limit a_max=1 binds at t=0\.10 s$"):
         ahead.earliest(0.0, 39.0, False)
     # Chased at 20 m/s until t = 5 s, with v_max = 15: the chaser's side of the corridor.
     chased = _blocked_qp(lambda t: np.where(t < 5.0, 20.0 * t - 1.0, -np.inf),
                          lambda t: np.full(t.size, np.inf), lambda t: np.where(t < 5.0, 0, -1),
                          none, Limits(0.0, 15.0, 10.0), "chaser")
-    with pytest.raises(Infeasible, match=r"^the corridor binds at t=4\.\d\d s near s=\d+\.\d "
-                                         r"\(.*\): 'chaser'$"):
+    with pytest.raises(Infeasible, match=r"^the corridor binds at t=\d\.\d\d s near s=\d+\.\d "
+                                         r"\(.*\): 'chaser', and the speed limit "
+                                         r"\(v_max/v_min\) binds at t=\d\.\d\d s$"):
         chased.earliest(0.0, 39.0, False)
     # With a harder brake allowed the first leg plans: the reason named what to change.
     braking = _blocked_qp(lambda t: np.full(t.size, -np.inf),

@@ -69,8 +69,8 @@ class Corridor:
         times, lo, hi : ndarray
             ``lo <= s(times) <= hi``: the column edges strictly inside ``(t[0], t_end)``
             and ``t_end`` itself (``s(t_end)`` inside the run of its column).
-        columns : ndarray of int
-            The column whose lower bound each row carries (for reasons).
+        columns : ndarray of int, shape (n, 2)
+            The columns whose lower and upper bound each row carries (for reasons).
         """
         m = np.arange(self.t.size - 1)
         edges = self.t[:-1] + 0.5 * self.dt
@@ -80,7 +80,7 @@ class Corridor:
         times = np.append(edges[inside], t_end)
         lo = np.append(self.lo[m + 1], self.lo[last])
         hi = np.append(self.hi[m], self.hi[last])
-        return times, lo, hi, np.append(m + 1, last)
+        return times, lo, hi, np.column_stack([np.append(m + 1, last), np.append(m, last)])
 
     def at(self, time: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(lo, hi)`` of the column containing each ``time``."""

@@ -11,8 +11,11 @@ exact integrals of constant jerk,
 and ``s, v`` at any instant are linear in the knot values, so every constraint is linear:
 
 - ``v_min <= v <= v_max`` at every plan sample (``sample_dt``), tightened by the largest
-  bump between samples a jerk can make (``|j| sample_dt^2 / 8``), so the bound also holds
-  in between;
+  bump between samples a jerk can make (``|j| sample_dt^2 / 8``, with ``|j| <= j_max`` or
+  ``2 a_max / h_k``), so the bound also holds in between. Rows stand at the knots, and at
+  the samples between them only where a solution of the leg broke the bound there (then
+  the problem is solved again with them): the answer is the one with every row, at a
+  tenth of the rows (a sample every 0.01 s, a knot every 0.1 s);
 - ``|a_k| <= a_max`` at the knots (``a`` is linear between them, so everywhere);
 - ``|j_k| <= j_max`` when the object has ``j_max``;
 - ``v <= sqrt(a_lat_max / kappa)`` at every sample, with ``kappa`` the largest curvature
@@ -37,9 +40,12 @@ s_end``) exactly when the QP is feasible there, and otherwise says by how much t
 motion misses the goal and how fast it goes at the arrival time: Newton's step
 ``gap / speed`` (aimed half a tolerance past the boundary, then a tolerance short of it
 to bracket it) replaces most bisection steps, and bisection remains where it leaves the
-bracket. On the first 12 scenarios of the random family an ``earliest`` leg takes a
-median of 6 solves (LPs and QPs) instead of 13 with bisection by QPs, and the QP is
-solved once, at the arrival found, on the constraint matrices the last LP built there.
+bracket. When no motion stays in the corridor at all, one LP without a goal on the knots
+before the last interval says whether any later arrival could (every later arrival has
+those rows): if not, the search stops there instead of probing the rest of the window.
+On the first 12 scenarios of the random family an ``earliest`` leg takes a median of 6
+solves (LPs and QPs) instead of 13 with bisection by QPs, and the QP is solved once, at
+the arrival found, on the constraint matrices the last LP built there.
 Every solution is re-integrated from the fixed start with its accelerations clipped to
 ``a_max``, so the dynamics hold exactly; the bounds hold to the solver's accuracy plus
 the small tightening ``tolerances.QP_TIGHTEN_RTOL``, and the result is checked against
@@ -47,11 +53,13 @@ every bound before it is returned (when the smoothing QP fails where the LP foun
 motion, that motion is used: it meets every bound too).
 
 Solver: Clarabel (interior point) by default: it solves these QPs to ~1e-8 and detects
-infeasibility reliably; it has no warm start. OSQP (ADMM, ``solver="osqp"``) is
-supported for the smoothing QP, with polishing, warm-started from the reach LP's motion
-at the same arrival; the reach LPs always run on Clarabel (ADMM does not reach these
-accuracies on a linear programme). Measured (README, "Profile"), Clarabel is faster by
-a factor of 4 to 100 here.
+infeasibility reliably; it has no warm start. The reach LPs run without iterative
+refinement of the KKT solves (the same iterations in half the time, bounds still held to
+~1e-9; with it again when a solve stalls numerically), the smoothing QP with it. OSQP
+(ADMM, ``solver="osqp"``) is supported for the smoothing QP, with polishing,
+warm-started from the reach LP's motion at the same arrival; the reach LPs always run on
+Clarabel (ADMM does not reach these accuracies on a linear programme). Measured (README,
+"Profile"), Clarabel is faster by a factor of 4 to 100 here.
 """
 
 from __future__ import annotations
@@ -116,11 +124,15 @@ class _Probe:
     gap, speed : float or None
         Without one: by how much the best motion misses ``s_end`` (length units) and its
         speed at the arrival time; None when no motion stays in the corridor at all.
+    final : bool
+        No later arrival has a motion either: what rules this one out happens before
+        its last interval.
     """
 
     motion: Profile | None = None
     gap: float | None = None
     speed: float | None = None
+    final: bool = False
 
     def estimate(self, t: float, toward: float) -> float | None:
         """Newton's estimate of the arrival boundary from ``t`` (this probe's time),
@@ -169,6 +181,8 @@ class LegQP:
         # Where the motion is expected to be, (t, s): the lateral speed caps are taken
         # around it, and every solve moves it to its own solution.
         self.guess = guess
+        # Samples (_Problem.sample_keys) whose speed rows a solution needed.
+        self.watched = np.zeros(0, dtype=np.int64)
         self._last: _Problem | None = None
 
     # -- arrival searches ----------------------------------------------------------------
@@ -211,11 +225,11 @@ class LegQP:
         below = self._boundary(t_early, earliest, target, on_cycle, smooth=True)
         gap = target - float(below.t[-1])
         step, t_bad = self.cycle, target
-        while step < gap and target + step <= t_max:
+        while not early.final and step < gap and target + step <= t_max:
             t_try = self._round(target + step, on_cycle, up=True)
-            above = self._probe(t_try, late=False)
-            if above.motion is not None:
-                above = self._boundary(t_try, above.motion, t_bad, on_cycle)
+            early = self._probe(t_try, late=False)
+            if early.motion is not None:
+                above = self._boundary(t_try, early.motion, t_bad, on_cycle)
                 return above if float(above.t[-1]) - target < gap else below
             t_bad, step = t_try, 2 * step
         return below
@@ -223,10 +237,11 @@ class LegQP:
     def _later(self, t_bad: float, probe: _Probe, t_max: float, on_cycle: bool) -> Profile:
         """The earliest feasible arrival after ``t_bad`` (too early, ``probe`` there):
         the reach LP's estimate of where it lies (else steps that double from a cycle)
-        until one is feasible, then the boundary between the two."""
+        until one is feasible, then the boundary between the two. Infeasible as soon as
+        a probe is ``final``."""
         step = min(self.cycle, max((t_max - t_bad) / 8, 1e-3 * self.cycle))
         tol = self._tolerance(on_cycle)
-        while True:
+        while not probe.final:
             estimate = probe.estimate(t_bad, 1.0)
             t_try = t_bad + step if estimate is None else max(estimate + 0.5 * tol, t_bad + tol)
             t_try = min(self._round(t_try, on_cycle, up=True), t_max)
@@ -240,6 +255,7 @@ class LegQP:
             t_bad, probe = t_try, found
             if estimate is None:
                 step *= 2
+        raise Infeasible(self.last_failure)
 
     def _boundary(self, t_good: float, best: Profile, t_bad: float, on_cycle: bool,
                   bad: _Probe | None = None, smooth: bool = False) -> Profile:
@@ -331,7 +347,7 @@ class LegQP:
         x = problem.solve(late)
         if x is None:
             self.last_failure = problem.failure
-            return _Probe()
+            return _Probe(final=problem.final or self._closed_before(problem))
         miss = problem.miss(x, late)
         if miss > 0:
             return _Probe(gap=miss, speed=problem.end_speed(x))
@@ -339,6 +355,23 @@ class LegQP:
         if not problem.settled(profile):
             return _Probe(self.solve(t_arr))
         return _Probe(profile if problem.holds(profile) else self._fail(problem))
+
+    def _closed_before(self, problem: _Problem) -> bool:
+        """Whether no motion at all stays in the corridor until ``problem``'s last
+        interval (one LP without a goal on the knots before it).
+
+        Every later arrival has that prefix's rows on the same knots (the prefix has
+        fewer speed rows: it is a relaxation of them), so when it is infeasible none of
+        them is feasible either; its failure is then the leg's. Not with lateral caps
+        (they move with the expected motion), nor for a single interval.
+        """
+        if self.limits.a_lat_max is not None or problem.n < 2:
+            return False
+        prefix = _Problem(self, problem.h[:-1], open_end=True)
+        if prefix.solve(late=False) is not None:
+            return False
+        self.last_failure = prefix.failure
+        return True
 
     def _rounds(self, t_arr: float) -> Profile | None:
         """The smoothing QP, re-taking the lateral caps around its solution until they
@@ -409,21 +442,32 @@ def free_path_latest(length: float, v0: float, v_min: float, a_max: float) -> fl
 
 
 class _Problem:
-    """One QP: knots fixed by the interval lengths ``h``."""
+    """One QP: knots fixed by the interval lengths ``h``; ``open_end``: no goal, the
+    last knot only bound by the corridor rows before it."""
 
-    def __init__(self, qp: LegQP, h: np.ndarray):
-        self.qp, self.h = qp, h
+    def __init__(self, qp: LegQP, h: np.ndarray, open_end: bool = False):
+        self.qp, self.h, self.open_end = qp, h, open_end
         self.n = h.size
         self.t = qp.start.t + np.concatenate([[0.0], np.cumsum(h)])
         self.t[-1] = qp.start.t + (self.n - 1) * qp.cycle + h[-1]
         self.failure = ""
+        # Whether the failure rules out every later arrival too.
+        self.final = False
         # Sample offsets in each interval (knot k's own sample first); the arrival knot
         # is the last sample.
         per = [np.arange(0.0, hk - SAME_TIME, qp.sample_dt) for hk in h]
         self.sample_k = np.concatenate([np.full(p.size, k) for k, p in enumerate(per)]
                                        + [[self.n - 1]]).astype(int)
         self.sample_tau = np.concatenate(per + [[h[-1]]])
+        # Sample j of interval k, as one integer (the arrival: one past the last interval's).
+        index = np.concatenate([np.arange(p.size) for p in per] + [[per[-1].size]])
+        self.sample_keys = (self.sample_k.astype(np.int64) << 32) | index
         self.caps = self._lateral_caps()
+        # Speed rows stand at the knots, and at the samples in between only where a
+        # solution of this leg broke the bound (:meth:`solve`).
+        self.watched = (self.sample_tau == 0.0) | np.isin(self.sample_keys, qp.watched)
+        self.watched[-1] = True
+        self._speeds: sp.csr_matrix | None = None
         self._system: tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool | None = None
         self.warm: np.ndarray | None = None
 
@@ -492,11 +536,31 @@ class _Problem:
         """The smoothing QP's solution (``late`` None), or the reach LP's: the motion
         furthest along at the arrival time with ``s_N <= s_end`` (``late`` False) or the
         least advanced with ``s_N >= s_end`` (True). None when infeasible (``failure``
-        says why). The constraints are built once and shared by both."""
-        if self._system is None:
-            self._system = self._constraints()
-        if self._system is False:
-            return None
+        says why). The constraints are built once and shared by both.
+
+        Speed rows stand only at the watched samples: when a solution breaks the bound
+        at another, those samples are watched from then on (in this leg's later problems
+        too) and the problem is solved again, so the answer is that of the problem with
+        every row, and most legs need one solve with a tenth of the rows.
+        """
+        while True:
+            if self._system is None:
+                self._system = self._constraints()
+            if self._system is False:
+                return None
+            x = self._solve_once(late)
+            if x is None:
+                return None
+            missed = self._missed_speeds(x)
+            if not missed.any():
+                if late is not None:
+                    self.warm = x
+                return x
+            self.watched |= missed
+            self.qp.watched = np.union1d(self.qp.watched, self.sample_keys[missed])
+            self._system = None
+
+    def _solve_once(self, late: bool | None) -> np.ndarray | None:
         A, low, high = self._system
         qp = self.qp
         if late is None:
@@ -505,9 +569,9 @@ class _Problem:
             low, high = low.copy(), high.copy()
             last = int(qp.corridor.column(self.t[-1]))
             shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
-            if late:
+            if late and not self.open_end:
                 low[self.goal_row], high[self.goal_row] = qp.s_end, qp.corridor.hi[last] - shrink
-            else:
+            elif not self.open_end:
                 low[self.goal_row], high[self.goal_row] = qp.corridor.lo[last] + shrink, qp.s_end
             m = self.n + 1
             P = sp.diags(np.concatenate([np.full(m, QP_REGULARISATION), np.zeros(2 * m)]),
@@ -518,12 +582,11 @@ class _Problem:
         # on a linear programme; the QP runs on the chosen solver, OSQP warm-started from
         # the last reach LP's motion at the same arrival.
         solver = qp.solver if late is None else "clarabel"
-        x, culprit = _solve(P, q, A, low, high, solver, self.warm if late is None else None)
+        x, weights = _solve(P, q, A, low, high, solver, self.warm if late is None else None,
+                            refine=late is None)
         qp.solves += 1
         if x is None:
-            self.failure = self._describe(self.labels[culprit] if culprit is not None else None)
-        elif late is not None:
-            self.warm = x
+            self.failure = self._explain(weights, low == high)
         return x
 
     def miss(self, x: np.ndarray, late: bool | None) -> float:
@@ -541,7 +604,8 @@ class _Problem:
 
     def _constraints(self) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool:
         """``(A, low, high)`` of every constraint, the goal row ``s_N = s_end``; False
-        when the corridor alone rules the arrival out (``failure`` says where)."""
+        when the corridor alone rules the arrival out (``failure`` says where). Each
+        row's ``labels`` entry says what it bounds (for the failure)."""
         qp, b, n, m = self.qp, self.qp.limits, self.n, self.n + 1
         h = self.h
         rows, lo, hi, labels = [], [], [], []
@@ -571,15 +635,12 @@ class _Problem:
         if qp.start.a is not None:
             add(eye[[2 * m]], qp.start.a, qp.start.a, "start")
         self.goal_row = sum(block.shape[0] for block in rows)
-        add(eye[[n]], qp.s_end, qp.s_end, "goal")
-        # Speed at every sample, with room for the bump a jerk makes between samples.
-        j_bound = b.j_max if b.j_max is not None else 2 * b.a_max / float(h.min())
-        bump = j_bound * qp.sample_dt**2 / 8
-        v_rows = self._rows(self.sample_k, self.sample_tau, "v")
-        v_top = np.minimum(b.v_max, self.caps)
-        v_shrink = bump + QP_TIGHTEN_RTOL * b.v_max
-        add(v_rows, b.v_min + v_shrink if b.v_min > 0 else 0.0, v_top - v_shrink,
-            [("speed", i) for i in range(v_rows.shape[0])])
+        goal = (-np.inf, np.inf) if self.open_end else (qp.s_end, qp.s_end)
+        add(eye[[n]], *goal, "goal")
+        watched = np.flatnonzero(self.watched)
+        v_low, v_high = self._speed_bounds()
+        add(self._speed_rows()[watched], v_low[watched], v_high[watched],
+            [("speed", int(i)) for i in watched])
         a_max = b.a_max * (1 - QP_TIGHTEN_RTOL)
         add(eye[2 * m:], -a_max, a_max, [("accel", i) for i in range(m)])
         if b.j_max is not None:
@@ -592,19 +653,50 @@ class _Problem:
         times, c_lo, c_hi, columns = times[:-1], c_lo[:-1], c_hi[:-1], columns[:-1]
         if np.any(c_lo > c_hi):
             bad = int(np.argmax(c_lo > c_hi))
-            self.failure = self._describe(("corridor", int(columns[bad]), times[bad]))
+            self.failure = self._describe(("corridor", tuple(columns[bad]), times[bad]))
+            # Closed before the last interval: closed for every later arrival too.
+            self.final = bool(times[bad] < self.t[-2])
             return False
         last = int(qp.corridor.column(self.t[-1]))
-        if not qp.corridor.lo[last] <= qp.s_end <= qp.corridor.hi[last]:
-            self.failure = self._describe(("corridor", last, self.t[-1]))
+        if not (self.open_end or qp.corridor.lo[last] <= qp.s_end <= qp.corridor.hi[last]):
+            self.failure = self._describe(("corridor", (last, last), self.t[-1]))
             return False
         if times.size:
             ck = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, n - 1)
             shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
             add(self._rows(ck, times - self.t[ck], "s"), c_lo + shrink, c_hi - shrink,
-                [("corridor", int(c), float(tc)) for c, tc in zip(columns, times, strict=True)])
+                [("corridor", tuple(c), float(tc)) for c, tc in zip(columns.tolist(), times,
+                                                                     strict=True)])
         self.labels = labels
         return sp.vstack(rows, format="csc"), np.concatenate(lo), np.concatenate(hi)
+
+    def _speed_rows(self) -> sp.csr_matrix:
+        """Rows mapping x to the speed at every sample (built once)."""
+        if self._speeds is None:
+            self._speeds = self._rows(self.sample_k, self.sample_tau, "v")
+        return self._speeds
+
+    def _speed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The speed bounds per sample, with room for the bump a jerk makes between
+        samples (so they hold in between too) and the tightening."""
+        b = self.qp.limits
+        # Without j_max, |a| <= a_max at both knots bounds the jerk of interval k by
+        # 2 a_max / h_k.
+        j_bound = b.j_max if b.j_max is not None else 2 * b.a_max / self.h[self.sample_k]
+        shrink = j_bound * self.qp.sample_dt**2 / 8 + QP_TIGHTEN_RTOL * b.v_max
+        high = np.minimum(b.v_max, self.caps) - shrink
+        low = np.full(high.size, b.v_min + shrink if b.v_min > 0 else 0.0)
+        return low, high
+
+    def _missed_speeds(self, x: np.ndarray) -> np.ndarray:
+        """The unwatched samples where solution ``x`` breaks its speed bound: above by
+        more than half the tightening (within it, the true bound holds), below at all
+        when the bound is a stop (``v_min = 0`` has no tightening)."""
+        v = self._speed_rows() @ x
+        low, high = self._speed_bounds()
+        slack = 0.5 * QP_TIGHTEN_RTOL * self.qp.limits.v_max
+        below = low - (slack if self.qp.limits.v_min > 0 else 0.0)
+        return ~self.watched & ((v > high + slack) | (v < below))
 
     def _objective(self) -> tuple[sp.csc_matrix, np.ndarray]:
         qp, n, m, h = self.qp, self.n, self.n + 1, self.h
@@ -666,7 +758,27 @@ class _Problem:
             self.failure = "the solver's answer misses a bound after re-integration"
         return bool(ok)
 
-    def _describe(self, label) -> str:
+    def _explain(self, weights: np.ndarray | None, equality: np.ndarray) -> str:
+        """The reason for an infeasibility certificate of signed row ``weights`` (> 0: the
+        upper bound): what a user can change that takes part in it, the heaviest corridor
+        row and the heaviest limit (``equality`` rows, the dynamics, start and goal, only
+        when no bound does)."""
+        if weights is None:
+            return self._describe(None)
+        size = np.abs(weights)
+        support = _support(size) & ~equality
+        corridor = np.array([label[0] == "corridor" if isinstance(label, tuple) else False
+                             for label in self.labels])
+        rows = [int(np.argmax(np.where(part, size, 0.0)))
+                for part in (support & corridor, support & ~corridor) if part.any()]
+        if not rows:
+            return self._describe(self.labels[int(np.argmax(size))])
+        return ", and ".join(self._describe(self.labels[row], upper=bool(weights[row] > 0))
+                             for row in rows)
+
+    def _describe(self, label, upper: bool | None = None) -> str:
+        """A row's ``label`` in words; for the corridor, its ``upper`` or lower edge
+        (None: the side with an obstacle, for a run that closed)."""
         qp, b = self.qp, self.qp.limits
         if label is None or label in ("dynamics", "start", "goal"):
             return (f"no motion within v in [{b.v_min:g}, {b.v_max:g}], |a| <= {b.a_max:g}"
@@ -674,12 +786,17 @@ class _Problem:
                     + f" reaches s={qp.s_end:g} by t={self.t[-1]:.2f} s")
         kind = label[0]
         if kind == "corridor":
-            _, column, time = label
+            _, (below, above), time = label
             c = qp.corridor
-            owner = c.above[column] if c.above[column] >= 0 else c.below[column]
+            if upper is None:
+                upper = c.above[above] >= 0 or not np.isfinite(c.lo[below])
+            # The edge ahead of the object (upper) or behind it, and who makes it.
+            column = above if upper else below
+            owner = c.above[column] if upper else c.below[column]
             who = f"'{c.obstacle_names[owner]}'" if owner >= 0 else "the STG's edge"
-            x, y = qp.path.position(np.array(min(max(c.lo[column], 0.0), qp.path.length)))
-            return (f"the corridor binds at t={time:.2f} s near s={c.lo[column]:.1f} "
+            edge = float(c.hi[column] if upper else c.lo[column])
+            x, y = qp.path.position(np.array(min(max(edge, 0.0), qp.path.length)))
+            return (f"the corridor binds at t={time:.2f} s near s={edge:.1f} "
                     f"({x:.1f}, {y:.1f}): {who}")
         if kind == "speed":
             i = label[1]
@@ -699,17 +816,22 @@ def _caps(path: Route, s_lo: np.ndarray, s_hi: np.ndarray, a_lat_max: float) -> 
                         np.inf)
 
 
-def _solve(P, q, A, low, high, solver: str, warm: np.ndarray | None = None):
-    """Solve ``min x'Px/2 + q'x`` s.t. ``low <= Ax <= high``: (x or None, culprit row).
+def _solve(P, q, A, low, high, solver: str, warm: np.ndarray | None = None,
+           refine: bool = True):
+    """Solve ``min x'Px/2 + q'x`` s.t. ``low <= Ax <= high``: ``(x, None)``, or ``(None,
+    weights)`` when infeasible: the weight of each row of ``A`` in the solver's
+    infeasibility certificate (None when it gives none).
 
     ``warm``: a starting point for OSQP (Clarabel, an interior-point method, has none).
+    ``refine``: Clarabel's iterative refinement of its KKT solves from the start, for the
+    last digits of an answer that becomes the plan; without it, only when a solve stalls.
     """
     if solver == "osqp":
         return _solve_osqp(P, q, A, low, high, warm)
-    return _solve_clarabel(P, q, A, low, high)
+    return _solve_clarabel(P, q, A, low, high, refine)
 
 
-def _solve_clarabel(P, q, A, low, high):
+def _solve_clarabel(P, q, A, low, high, refine: bool):
     import clarabel
 
     eq = np.flatnonzero(low == high)
@@ -718,30 +840,35 @@ def _solve_clarabel(P, q, A, low, high):
     A = sp.csr_matrix(A)
     stacked = sp.vstack([A[eq], A[up], -A[dn]], format="csc")
     b = np.concatenate([low[eq], high[up], -low[dn]])
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    solver = clarabel.DefaultSolver(sp.csc_matrix(P), q, stacked, b,
-                                    [clarabel.ZeroConeT(eq.size),
-                                     clarabel.NonnegativeConeT(up.size + dn.size)], settings)
-    result = solver.solve()
-    status = str(result.status)
-    if status in ("Solved", "AlmostSolved"):
-        return np.asarray(result.x), None
-    z = np.abs(np.asarray(result.z))
-    order = np.concatenate([eq, up, dn])
-    return None, _culprit(order, z, eq.size)
+    P = sp.csc_matrix(P)
+    cones = [clarabel.ZeroConeT(eq.size), clarabel.NonnegativeConeT(up.size + dn.size)]
+    # Without iterative refinement the same iterations take about half the time here and
+    # hold the bounds to ~1e-9, enough for the reach LPs; the smoothing QP's goal row,
+    # though, then misses s_end by ~1e-9, which moves the arrival off the sample grid.
+    for refined in ((True,) if refine else (False, True)):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.iterative_refinement_enable = refined
+        result = clarabel.DefaultSolver(P, q, stacked, b, cones, settings).solve()
+        status = str(result.status)
+        if status in ("Solved", "AlmostSolved"):
+            return np.asarray(result.x), None
+        if "Infeasible" in status:
+            break
+    # Signed by the side: > 0 on an upper bound, < 0 on a lower one.
+    z = np.asarray(result.z)
+    weights = np.zeros(low.size)
+    np.add.at(weights, np.concatenate([eq, up, dn]),
+              np.concatenate([z[:eq.size + up.size], -z[eq.size + up.size:]]))
+    return None, weights if np.all(np.isfinite(weights)) and weights.any() else None
 
 
-def _culprit(rows: np.ndarray, weight: np.ndarray, n_eq: int) -> int | None:
-    """The row of ``rows`` to blame for an infeasibility certificate of weights ``weight``
-    (the first ``n_eq`` rows equalities): the heaviest bound (a limit or the corridor,
-    what a user can change) that takes part in it, else the heaviest row."""
-    if not weight.size or not np.all(np.isfinite(weight)):
-        return None
-    bounds = weight[n_eq:]
-    if bounds.size and bounds.max() > QP_CERTIFICATE_RTOL * weight.max():
-        return int(rows[n_eq + int(np.argmax(bounds))])
-    return int(rows[int(np.argmax(weight))])
+def _support(weights: np.ndarray) -> np.ndarray:
+    """The rows that take part in a certificate: weight above ``QP_CERTIFICATE_RTOL`` of
+    the largest."""
+    return weights > QP_CERTIFICATE_RTOL * weights.max()
+
+
 
 
 def _solve_osqp(P, q, A, low, high, warm):
@@ -758,8 +885,6 @@ def _solve_osqp(P, q, A, low, high, warm):
     if "solved" in status and "inaccurate" not in status and "un" not in status:
         return np.asarray(result.x), None
     if result.y is not None:
-        eq = np.flatnonzero(low == high)
-        rest = np.flatnonzero(low != high)
-        rows = np.concatenate([eq, rest])
-        return None, _culprit(rows, np.abs(np.asarray(result.y))[rows], eq.size)
+        weights = np.asarray(result.y)  # > 0 on an upper bound, as Clarabel's above
+        return None, weights if np.all(np.isfinite(weights)) and weights.any() else None
     return None, None
