@@ -288,9 +288,11 @@ def test_an_infeasible_leg_names_the_binding_constraint():
     chased = _blocked_qp(lambda t: np.where(t < 5.0, 20.0 * t - 1.0, -np.inf),
                          lambda t: np.full(t.size, np.inf), lambda t: np.where(t < 5.0, 0, -1),
                          none, Limits(0.0, 15.0, 10.0), "chaser")
+    # Both limits take part (it cannot speed up fast enough, nor go as fast): either is
+    # named with the chaser.
     with pytest.raises(Infeasible, match=r"^the corridor binds at t=\d\.\d\d s near s=\d+\.\d "
-                                         r"\(.*\): 'chaser', and the speed limit "
-                                         r"\(v_max/v_min\) binds at t=\d\.\d\d s$"):
+                                         r"\(.*\): 'chaser', and the (speed limit \(v_max/v_min\)"
+                                         r"|acceleration limit a_max=10) binds at t=\d\.\d\d s$"):
         chased.earliest(0.0, 39.0, False)
     # With a harder brake allowed the first leg plans: the reason named what to change.
     braking = _blocked_qp(lambda t: np.full(t.size, -np.inf),

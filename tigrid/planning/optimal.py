@@ -92,6 +92,8 @@ _BISECT_CYCLES = 0.01
 _LATERAL_ROUNDS = 6
 # The last interval is kept within [1/4, 5/4] of a cycle, away from a degenerate length.
 _SHORTEST_LAST = 0.25
+# What a constraint row bounds (_Problem.kinds).
+_KINDS = ("dynamics", "start", "goal", "speed", "accel", "jerk", "corridor")
 
 
 @dataclass(frozen=True)
@@ -473,8 +475,9 @@ class _Problem:
 
     # -- linear maps from x = [s_0..s_n, v_0..v_n, a_0..a_n] ---------------------------
 
-    def _rows(self, k: np.ndarray, tau: np.ndarray, what: str) -> sp.csr_matrix:
-        """Rows mapping x to s or v at time ``t_k + tau`` inside interval k."""
+    def _triplets(self, k: np.ndarray, tau: np.ndarray, what: str):
+        """``(rows, columns, values, count)`` of the rows mapping x to s or v at time
+        ``t_k + tau`` inside interval k."""
         m = self.n + 1
         h = self.h[k]
         r = np.arange(k.size)
@@ -484,9 +487,7 @@ class _Problem:
         else:
             cols = [k, m + k, 2 * m + k, 2 * m + k + 1]
             vals = [np.ones_like(tau), tau, tau**2 / 2 - tau**3 / (6 * h), tau**3 / (6 * h)]
-        return sp.csr_matrix((np.concatenate(vals), (np.tile(r, len(cols)),
-                                                     np.concatenate(cols))),
-                             shape=(k.size, 3 * m))
+        return np.tile(r, len(cols)), np.concatenate(cols), np.concatenate(vals), k.size
 
     def _sample_times(self) -> np.ndarray:
         return self.t[self.sample_k] + self.sample_tau
@@ -543,6 +544,12 @@ class _Problem:
         too) and the problem is solved again, so the answer is that of the problem with
         every row, and most legs need one solve with a tenth of the rows.
         """
+        if late is not None and not self.watched.all():
+            # A reach LP rides its bounds: wherever a sample has no row it gains distance
+            # by bulging above v_max between knots (a zigzag of full accelerations), so
+            # it has every sample's row from the start.
+            self.watched[:] = True
+            self._system = None
         while True:
             if self._system is None:
                 self._system = self._constraints()
@@ -602,53 +609,52 @@ class _Problem:
         """The speed at the last knot of solution ``x``."""
         return float(x[2 * self.n + 1])
 
-    def _constraints(self) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool:
+    def _constraints(self) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray] | bool:
         """``(A, low, high)`` of every constraint, the goal row ``s_N = s_end``; False
-        when the corridor alone rules the arrival out (``failure`` says where). Each
-        row's ``labels`` entry says what it bounds (for the failure)."""
+        when the corridor alone rules the arrival out (``failure`` says where). What each
+        row bounds is kept for the failure (:meth:`_label`)."""
         qp, b, n, m = self.qp, self.qp.limits, self.n, self.n + 1
         h = self.h
-        rows, lo, hi, labels = [], [], [], []
+        # Triplets (row, column, value) per block, rows counted within the block.
+        parts, lo, hi, kinds, index = [], [], [], [], []
 
-        def add(block, low, high, label):
-            rows.append(block)
-            lo.append(np.broadcast_to(np.asarray(low, float), (block.shape[0],)))
-            hi.append(np.broadcast_to(np.asarray(high, float), (block.shape[0],)))
-            labels.extend(label if isinstance(label, list) else [label] * block.shape[0])
+        def add(block, low, high, kind, which):
+            r, c, v, size = block
+            parts.append((r + sum(p[3] for p in parts), c, v, size))
+            lo.append(np.broadcast_to(np.asarray(low, float), (size,)))
+            hi.append(np.broadcast_to(np.asarray(high, float), (size,)))
+            kinds.append(np.full(size, _KINDS.index(kind)))
+            index.append(np.broadcast_to(which, (size,)))
+
+        def entry(column):
+            return np.zeros(1, int), np.array([column]), np.ones(1), 1
 
         k = np.arange(n)
-        eye = sp.identity(3 * m, format="csr")
         # Dynamics (equalities).
-        dyn_v = sp.csr_matrix((np.concatenate([np.ones(n), -np.ones(n), -h / 2, -h / 2]),
-                               (np.tile(k, 4), np.concatenate([m + k + 1, m + k, 2 * m + k,
-                                                               2 * m + k + 1]))),
-                              shape=(n, 3 * m))
-        dyn_s = sp.csr_matrix((np.concatenate([np.ones(n), -np.ones(n), -h, -h**2 / 3,
-                                               -h**2 / 6]),
-                               (np.tile(k, 5), np.concatenate([k + 1, k, m + k, 2 * m + k,
-                                                               2 * m + k + 1]))),
-                              shape=(n, 3 * m))
-        add(dyn_v, 0.0, 0.0, "dynamics")
-        add(dyn_s, 0.0, 0.0, "dynamics")
-        add(eye[[0]], qp.start.s, qp.start.s, "start")
-        add(eye[[m]], qp.start.v, qp.start.v, "start")
+        add((np.tile(k, 4), np.concatenate([m + k + 1, m + k, 2 * m + k, 2 * m + k + 1]),
+             np.concatenate([np.ones(n), -np.ones(n), -h / 2, -h / 2]), n), 0.0, 0.0,
+            "dynamics", k)
+        add((np.tile(k, 5), np.concatenate([k + 1, k, m + k, 2 * m + k, 2 * m + k + 1]),
+             np.concatenate([np.ones(n), -np.ones(n), -h, -h**2 / 3, -h**2 / 6]), n),
+            0.0, 0.0, "dynamics", k)
+        add(entry(0), qp.start.s, qp.start.s, "start", 0)
+        add(entry(m), qp.start.v, qp.start.v, "start", 0)
         if qp.start.a is not None:
-            add(eye[[2 * m]], qp.start.a, qp.start.a, "start")
-        self.goal_row = sum(block.shape[0] for block in rows)
+            add(entry(2 * m), qp.start.a, qp.start.a, "start", 0)
+        self.goal_row = sum(p[3] for p in parts)
         goal = (-np.inf, np.inf) if self.open_end else (qp.s_end, qp.s_end)
-        add(eye[[n]], *goal, "goal")
+        add(entry(n), *goal, "goal", 0)
         watched = np.flatnonzero(self.watched)
         v_low, v_high = self._speed_bounds()
-        add(self._speed_rows()[watched], v_low[watched], v_high[watched],
-            [("speed", int(i)) for i in watched])
+        add(self._triplets(self.sample_k[watched], self.sample_tau[watched], "v"),
+            v_low[watched], v_high[watched], "speed", watched)
         a_max = b.a_max * (1 - QP_TIGHTEN_RTOL)
-        add(eye[2 * m:], -a_max, a_max, [("accel", i) for i in range(m)])
+        add((np.arange(m), 2 * m + np.arange(m), np.ones(m), m), -a_max, a_max, "accel",
+            np.arange(m))
         if b.j_max is not None:
-            jerk = sp.csr_matrix((np.concatenate([1 / h, -1 / h]),
-                                  (np.tile(k, 2), np.concatenate([2 * m + k + 1, 2 * m + k]))),
-                                 shape=(n, 3 * m))
             j_max = b.j_max * (1 - QP_TIGHTEN_RTOL)
-            add(jerk, -j_max, j_max, [("jerk", i) for i in range(n)])
+            add((np.tile(k, 2), np.concatenate([2 * m + k + 1, 2 * m + k]),
+                 np.concatenate([1 / h, -1 / h]), n), -j_max, j_max, "jerk", k)
         times, c_lo, c_hi, columns = qp.corridor.bounds(self.t[-1])
         times, c_lo, c_hi, columns = times[:-1], c_lo[:-1], c_hi[:-1], columns[:-1]
         if np.any(c_lo > c_hi):
@@ -661,19 +667,36 @@ class _Problem:
         if not (self.open_end or qp.corridor.lo[last] <= qp.s_end <= qp.corridor.hi[last]):
             self.failure = self._describe(("corridor", (last, last), self.t[-1]))
             return False
+        self._corridor_rows = columns, times
         if times.size:
             ck = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, n - 1)
             shrink = QP_TIGHTEN_RTOL * max(qp.s_end, 1.0)
-            add(self._rows(ck, times - self.t[ck], "s"), c_lo + shrink, c_hi - shrink,
-                [("corridor", tuple(c), float(tc)) for c, tc in zip(columns.tolist(), times,
-                                                                     strict=True)])
-        self.labels = labels
-        return sp.vstack(rows, format="csc"), np.concatenate(lo), np.concatenate(hi)
+            add(self._triplets(ck, times - self.t[ck], "s"), c_lo + shrink, c_hi - shrink,
+                "corridor", np.arange(times.size))
+        self.kinds, self.index = np.concatenate(kinds), np.concatenate(index)
+        A = sp.csr_matrix((np.concatenate([p[2] for p in parts]),
+                           (np.concatenate([p[0] for p in parts]),
+                            np.concatenate([p[1] for p in parts]))),
+                          shape=(sum(p[3] for p in parts), 3 * m))
+        return A, np.concatenate(lo), np.concatenate(hi)
+
+    def _label(self, row: int):
+        """What constraint ``row`` bounds: ``"dynamics"``, ``"start"``, ``"goal"``, or
+        ``(kind, i)`` for a speed sample, a knot's acceleration or an interval's jerk, or
+        ``("corridor", (column of its lower bound, of its upper), time)``."""
+        kind, i = _KINDS[self.kinds[row]], int(self.index[row])
+        if kind in ("dynamics", "start", "goal"):
+            return kind
+        if kind == "corridor":
+            columns, times = self._corridor_rows
+            return kind, tuple(columns[i].tolist()), float(times[i])
+        return kind, i
 
     def _speed_rows(self) -> sp.csr_matrix:
         """Rows mapping x to the speed at every sample (built once)."""
         if self._speeds is None:
-            self._speeds = self._rows(self.sample_k, self.sample_tau, "v")
+            r, c, v, size = self._triplets(self.sample_k, self.sample_tau, "v")
+            self._speeds = sp.csr_matrix((v, (r, c)), shape=(size, 3 * (self.n + 1)))
         return self._speeds
 
     def _speed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -767,13 +790,12 @@ class _Problem:
             return self._describe(None)
         size = np.abs(weights)
         support = _support(size) & ~equality
-        corridor = np.array([label[0] == "corridor" if isinstance(label, tuple) else False
-                             for label in self.labels])
+        corridor = self.kinds == _KINDS.index("corridor")
         rows = [int(np.argmax(np.where(part, size, 0.0)))
                 for part in (support & corridor, support & ~corridor) if part.any()]
         if not rows:
-            return self._describe(self.labels[int(np.argmax(size))])
-        return ", and ".join(self._describe(self.labels[row], upper=bool(weights[row] > 0))
+            return self._describe(self._label(int(np.argmax(size))))
+        return ", and ".join(self._describe(self._label(row), upper=bool(weights[row] > 0))
                              for row in rows)
 
     def _describe(self, label, upper: bool | None = None) -> str:
@@ -837,8 +859,11 @@ def _solve_clarabel(P, q, A, low, high, refine: bool):
     eq = np.flatnonzero(low == high)
     up = np.flatnonzero((high != low) & np.isfinite(high))
     dn = np.flatnonzero((high != low) & np.isfinite(low))
-    A = sp.csr_matrix(A)
-    stacked = sp.vstack([A[eq], A[up], -A[dn]], format="csc")
+    # Equalities, upper bounds, then lower bounds as -A x <= -low: one row selection.
+    stacked = sp.csr_matrix(A)[np.concatenate([eq, up, dn])]
+    sign = np.concatenate([np.ones(eq.size + up.size), -np.ones(dn.size)])
+    stacked.data *= np.repeat(sign, np.diff(stacked.indptr))
+    stacked = stacked.tocsc()
     b = np.concatenate([low[eq], high[up], -low[dn]])
     P = sp.csc_matrix(P)
     cones = [clarabel.ZeroConeT(eq.size), clarabel.NonnegativeConeT(up.size + dn.size)]
