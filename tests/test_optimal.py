@@ -17,6 +17,7 @@ from tigrid.planning.corridor import corridor
 from tigrid.planning.optimal import LegQP, Start, Weights, free_path_time
 from tigrid.planning.planner import plan
 from tigrid.planning.profile import Limits
+from tigrid.tolerances import LIMIT_RTOL
 
 
 def _robot(**extra):
@@ -319,3 +320,19 @@ def test_the_old_tracker_was_infeasible_where_optimal_plans(scenarios_dir, objec
     run, optimal = results["optimal"]
     assert optimal.object("robot").status == "planned"
     assert verify_plan(run, optimal) == []
+
+
+@pytest.mark.parametrize(("a_max", "until"), [(5.0, 14.0), (10.0, 10.0)])
+def test_a_motion_that_stops_never_goes_backwards_between_samples(a_max, until):
+    # Something ahead at s = 30 until `until`: brake to a stop, wait, go. Between samples
+    # the speed is a quadratic; where it touches 0 with a jerk it dips below (the dip rows
+    # keep it >= 0 within the verifier's tolerance).
+    none = lambda t: np.full(t.size, -1)  # noqa: E731
+    qp = _blocked_qp(lambda t: np.full(t.size, -np.inf),
+                     lambda t: np.where(t < until, 30.0, np.inf), none,
+                     lambda t: np.where(t < until, 0, -1), Limits(0.0, 30.0, a_max), "ahead")
+    profile = qp.earliest(0.0, 39.0, False)
+    tau = np.linspace(0.0, 1.0, 201)[:, None] * np.diff(profile.t)
+    v = profile.v[:-1] + profile.a * tau + 0.5 * profile.jerk * tau**2
+    assert v.min() >= -LIMIT_RTOL * 30.0
+    assert profile.arrival > until

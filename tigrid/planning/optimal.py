@@ -15,7 +15,10 @@ and ``s, v`` at any instant are linear in the knot values, so every constraint i
   ``2 a_max / h_k``), so the bound also holds in between. Rows stand at the knots, and at
   the samples between them only where a solution of the leg broke the bound there (then
   the problem is solved again with them): the answer is the one with every row, at a
-  tenth of the rows (a sample every 0.01 s, a knot every 0.1 s);
+  tenth of the rows (a sample every 0.01 s, a knot every 0.1 s). The reach LPs keep every
+  sample's row (they would bulge above ``v_max`` between knots wherever one is missing).
+  With ``v_min = 0`` (stops allowed, so no room below the bound) a step between samples
+  that dips below 0 gets *dip rows* ``v - (dt^2 / 8) j >= 0`` at its ends, the same way;
 - ``|a_k| <= a_max`` at the knots (``a`` is linear between them, so everywhere);
 - ``|j_k| <= j_max`` when the object has ``j_max``;
 - ``v <= sqrt(a_lat_max / kappa)`` at every sample, with ``kappa`` the largest curvature
@@ -75,6 +78,7 @@ from tigrid.planning.corridor import Corridor
 from tigrid.planning.profile import Limits, Profile
 from tigrid.tolerances import (
     COUNT,
+    LIMIT_RTOL,
     QP_BOUND_RTOL,
     QP_CERTIFICATE_RTOL,
     QP_REACH_RTOL,
@@ -469,6 +473,8 @@ class _Problem:
         # solution of this leg broke the bound (:meth:`solve`).
         self.watched = (self.sample_tau == 0.0) | np.isin(self.sample_keys, qp.watched)
         self.watched[-1] = True
+        # Samples whose step to the next one has its dip row (:meth:`_dips`).
+        self.dipping = np.zeros(self.sample_k.size, dtype=bool)
         self._speeds: sp.csr_matrix | None = None
         self._system: tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool | None = None
         self.warm: np.ndarray | None = None
@@ -542,7 +548,8 @@ class _Problem:
         Speed rows stand only at the watched samples: when a solution breaks the bound
         at another, those samples are watched from then on (in this leg's later problems
         too) and the problem is solved again, so the answer is that of the problem with
-        every row, and most legs need one solve with a tenth of the rows.
+        every row, and most legs need one solve with a tenth of the rows. Likewise the
+        dip rows (:meth:`_dips`) where a motion that may stop dips below v = 0.
         """
         if late is not None and not self.watched.all():
             # A reach LP rides its bounds: wherever a sample has no row it gains distance
@@ -558,13 +565,14 @@ class _Problem:
             x = self._solve_once(late)
             if x is None:
                 return None
-            missed = self._missed_speeds(x)
-            if not missed.any():
+            missed, dips = self._missed_speeds(x), self._dips(x)
+            if not (missed.any() or dips.any()):
                 if late is not None:
                     self.warm = x
                 return x
             self.watched |= missed
             self.qp.watched = np.union1d(self.qp.watched, self.sample_keys[missed])
+            self.dipping |= dips
             self._system = None
 
     def _solve_once(self, late: bool | None) -> np.ndarray | None:
@@ -648,6 +656,10 @@ class _Problem:
         v_low, v_high = self._speed_bounds()
         add(self._triplets(self.sample_k[watched], self.sample_tau[watched], "v"),
             v_low[watched], v_high[watched], "speed", watched)
+        dipping = np.flatnonzero(self.dipping)
+        if dipping.size:
+            add(self._dip_triplets(dipping), 0.0, np.inf, "speed",
+                np.concatenate([dipping, dipping + 1]))
         a_max = b.a_max * (1 - QP_TIGHTEN_RTOL)
         add((np.arange(m), 2 * m + np.arange(m), np.ones(m), m), -a_max, a_max, "accel",
             np.arange(m))
@@ -679,6 +691,44 @@ class _Problem:
                             np.concatenate([p[1] for p in parts]))),
                           shape=(sum(p[3] for p in parts), 3 * m))
         return A, np.concatenate(lo), np.concatenate(hi)
+
+    def _dip_triplets(self, samples: np.ndarray):
+        """Rows ``v_i - (dt_i^2 / 8) j_k >= 0`` and the same for ``v_{i+1}``, per sample
+        ``i`` (its step of ``dt_i`` to the next sample lies in interval k, of jerk
+        ``j_k``): with ``v >= 0`` at both ends they keep the step's speed >= 0, since a
+        quadratic dips below its chord by at most ``j dt^2 / 8``."""
+        m = self.n + 1
+        k = self.sample_k[samples]
+        step = np.diff(self._sample_times())[samples]
+        c = step**2 / (8 * self.h[k])
+        pairs = np.concatenate([samples, samples + 1])
+        r, cols, vals, size = self._triplets(self.sample_k[pairs], self.sample_tau[pairs], "v")
+        # The sample after a knot's last step belongs to the next interval (tau = 0 there,
+        # its row then reads v_{k+1} alone): the jerk is interval k's in both rows.
+        kk, cc = np.concatenate([k, k]), np.concatenate([c, c])
+        rows = np.arange(size)
+        return (np.concatenate([r, rows, rows]),
+                np.concatenate([cols, 2 * m + kk + 1, 2 * m + kk]),
+                np.concatenate([vals, -cc, cc]), size)
+
+    def _dips(self, x: np.ndarray) -> np.ndarray:
+        """The samples (without their dip rows yet) whose step to the next sample dips
+        below v = 0 in solution ``x`` (beyond half the verifier's tolerance), when the
+        object may stop (``v_min = 0``: no room is kept below the speed bound)."""
+        b, m = self.qp.limits, self.n + 1
+        found = np.zeros(self.sample_k.size, dtype=bool)
+        if b.v_min > 0 or self.sample_k.size < 2:
+            return found
+        k, tau = self.sample_k[:-1], self.sample_tau[:-1]
+        j = (x[2 * m + k + 1] - x[2 * m + k]) / self.h[k]
+        a = x[2 * m + k] + j * tau
+        v = (self._speed_rows() @ x)[:-1]
+        step = np.diff(self._sample_times())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            at = np.clip(np.where(j > 0, -a / j, 0.0), 0.0, step)
+        lowest = v + at * (a + 0.5 * j * at)
+        found[:-1] = ~self.dipping[:-1] & (lowest < -0.5 * LIMIT_RTOL * b.v_max)
+        return found
 
     def _label(self, row: int):
         """What constraint ``row`` bounds: ``"dynamics"``, ``"start"``, ``"goal"``, or
