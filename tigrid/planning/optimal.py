@@ -96,6 +96,8 @@ _BISECT_CYCLES = 0.01
 _LATERAL_ROUNDS = 6
 # The last interval is kept within [1/4, 5/4] of a cycle, away from a degenerate length.
 _SHORTEST_LAST = 0.25
+# Problems a leg keeps with their rows besides its last feasible probe's (LegQP._problem).
+_RECENT = 2
 # What a constraint row bounds (_Problem.kinds).
 _KINDS = ("dynamics", "start", "goal", "speed", "accel", "jerk", "corridor")
 
@@ -187,9 +189,11 @@ class LegQP:
         # Where the motion is expected to be, (t, s): the lateral speed caps are taken
         # around it, and every solve moves it to its own solution.
         self.guess = guess
-        # Samples (_Problem.sample_keys) whose speed rows a solution needed.
+        # Samples (_Problem.sample_keys) whose speed rows and dip rows a solution needed.
         self.watched = np.zeros(0, dtype=np.int64)
-        self._last: _Problem | None = None
+        self.dipped = np.zeros(0, dtype=np.int64)
+        self._recent: list[_Problem] = []
+        self._feasible: list[_Problem] = []  # the last probe's that found a motion
 
     # -- arrival searches ----------------------------------------------------------------
 
@@ -357,6 +361,7 @@ class LegQP:
         miss = problem.miss(x, late)
         if miss > 0:
             return _Probe(gap=miss, speed=problem.end_speed(x))
+        self._feasible = [problem]
         profile = problem.profile(x)
         if not problem.settled(profile):
             return _Probe(self.solve(t_arr))
@@ -398,14 +403,15 @@ class LegQP:
         return None
 
     def _problem(self, h: np.ndarray) -> _Problem:
-        """The problem of knots ``h``: the last one again when neither its knots nor its
-        lateral caps changed (a probe, then the smoothing QP at the same arrival)."""
+        """The problem of knots ``h``: one of the last few again when neither its knots
+        nor its lateral caps changed (a probe, then the smoothing QP at the same arrival;
+        a search's last feasible probe, then the QP there), with its rows."""
         problem = _Problem(self, h)
-        last = self._last
-        if (last is not None and last.h.size == h.size and np.array_equal(last.h, h)
-                and np.array_equal(last.caps, problem.caps)):
-            return last
-        self._last = problem
+        for known in self._recent + self._feasible:
+            if (known.h.size == h.size and np.array_equal(known.h, h)
+                    and np.array_equal(known.caps, problem.caps)):
+                return known
+        self._recent = [problem, *self._recent[:_RECENT - 1]]
         return problem
 
     def _fail(self, problem: _Problem) -> None:
@@ -473,8 +479,9 @@ class _Problem:
         # solution of this leg broke the bound (:meth:`solve`).
         self.watched = (self.sample_tau == 0.0) | np.isin(self.sample_keys, qp.watched)
         self.watched[-1] = True
-        # Samples whose step to the next one has its dip row (:meth:`_dips`).
-        self.dipping = np.zeros(self.sample_k.size, dtype=bool)
+        # Samples whose step to the next one has its dip rows (:meth:`_dips`).
+        self.dipping = np.isin(self.sample_keys, qp.dipped)
+        self.dipping[-1] = False
         self._speeds: sp.csr_matrix | None = None
         self._system: tuple[sp.csc_matrix, np.ndarray, np.ndarray] | bool | None = None
         self.warm: np.ndarray | None = None
@@ -573,6 +580,7 @@ class _Problem:
             self.watched |= missed
             self.qp.watched = np.union1d(self.qp.watched, self.sample_keys[missed])
             self.dipping |= dips
+            self.qp.dipped = np.union1d(self.qp.dipped, self.sample_keys[dips])
             self._system = None
 
     def _solve_once(self, late: bool | None) -> np.ndarray | None:
