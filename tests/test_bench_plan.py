@@ -37,3 +37,15 @@ def test_bench_plan_writes_one_row_per_size(tmp_path, capsys):
     assert list(table["robots"]) == [2, 3] and list(table["obstacles"]) == [4, 6]
     assert (table["planned"] + table["unchanged"] + table["infeasible"] == table["robots"]).all()
     assert (table["total_s"] == table["plan_s"] + table["verify_plan_s"]).all()
+
+
+def test_several_seeds_sum_their_fleets():
+    from tigrid.study.bench_plan import bench_plan
+
+    both = bench_plan([3], "sparse", seed=1, seeds=2).iloc[0]
+    one, two = (bench_plan([3], "sparse", seed=s).iloc[0] for s in (1, 2))
+    assert both["seeds"] == 2
+    for key in ("pairs", "near_pairs", "planned", "unchanged", "infeasible"):
+        assert both[key] == one[key] + two[key]
+    assert both["planned"] + both["unchanged"] + both["infeasible"] == 2 * 3
+    assert both["ms_per_robot"] == pytest.approx(1e3 * both["total_s"] / 6)

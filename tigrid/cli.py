@@ -187,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     fleet.add_argument("--repeats", type=_positive_int, default=1,
                        help="timed runs per size; the median is shown (default: 1)")
     fleet.add_argument("--seed", type=int, default=1, help="fleet seed (default: 1)")
+    fleet.add_argument("--seeds", type=_positive_int, default=1,
+                       help="fleets per size, seeds --seed, --seed + 1, ...; a row sums "
+                            "them (default: 1)")
     fleet.add_argument("--profile", choices=[k.value for k in ProfileKind],
                        help="the planner's profile (default: the scenario's, optimal)")
     _add_runtime_options(fleet)
@@ -247,7 +250,7 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
         table = bench_plan.bench_plan(
             args.robots, density, args.repeats, args.seed,
             progress=lambda text: print(f"  running {text}", file=sys.stderr),
-            profile=args.profile)
+            profile=args.profile, seeds=args.seeds)
         print(bench_plan.format_table(table))
         print(f"{density}: time grows as robots^{bench_plan.exponent(table):.2f}; median "
               f"{table['ms_per_pair'].median():.3g} ms per interacting pair")

@@ -1,10 +1,14 @@
 """``tigrid bench plan``: planning and verification time of lane-crossing fleets by size.
 
 For each robot count N the fleet family (:func:`tigrid.study.families.fleet`) gives N
-robots and ``obstacles_per_robot`` x N obstacles of the chosen density from one seed. The
-smallest fleet is planned once first, untimed (Taichi start-up and JIT compilation); then
-every fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`), and
-the medians are reported per planner stage, per robot and per interacting pair. A grid
+robots and ``obstacles_per_robot`` x N obstacles of the chosen density, one fleet per seed
+of ``seed, ..., seed + seeds - 1``. The smallest fleet is planned once first, untimed
+(Taichi start-up and JIT compilation); then every fleet is planned ``repeats`` times and
+the plan verified (:func:`verify_plan`); per seed the medians are taken, and a size's row
+is the sum over its seeds (counts and times), so the times per robot and per interacting
+pair are over all of them. One seed is one draw of where the obstacles cross: a small
+sparse fleet may have no conflict at all (seed 1's 8-robot fleet plans no robot), which
+several seeds average out of the fitted exponent. A grid
 shape met for the first time in a timed plan compiles its solver there: that is the
 plan's ``warmup_s``, shown apart and not counted in ``plan_s`` and ``total_s``. The
 interacting pairs (``pairs``) are every robot with every object it must avoid, as a
@@ -36,8 +40,8 @@ DEFAULT_ROBOTS = (8, 16, 32, 64, 128)
 OBSTACLES_PER_ROBOT = 2
 SEED = 1
 STAGE_COLUMNS = tuple(s for s in STAGES if s not in ("warmup_s", "total_s"))
-COLUMNS = ("robots", "obstacles", "density", "pairs", "near_pairs", "planned", "unchanged",
-           "infeasible",
+COLUMNS = ("robots", "obstacles", "density", "seeds", "pairs", "near_pairs", "planned",
+           "unchanged", "infeasible",
            *STAGE_COLUMNS, "warmup_s", "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
            "ms_per_pair", "spread_s", "repeats")
 
@@ -65,49 +69,63 @@ def near_pairs(scenario: Scenario) -> int:
 
 def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int = SEED,
                progress: Callable[[str], None] | None = None,
-               profile: str | None = None) -> pd.DataFrame:
-    """One row per fleet size (columns :data:`COLUMNS`); times in seconds, medians.
+               profile: str | None = None, seeds: int = 1) -> pd.DataFrame:
+    """One row per fleet size (columns :data:`COLUMNS`); times in seconds, per seed the
+    median over ``repeats``, summed over the ``seeds`` fleets of each size.
 
     ``profile``: the planner's profile kind ("optimal", "paper"; None: the default).
     """
     plan(fleet_scenario(min(robots), density, seed), profile=profile)  # warm-up: JIT, caches
     rows = []
     for n in robots:
-        scenario = fleet_scenario(n, density, seed)
-        runs = []
-        for k in range(repeats):
-            if progress:
-                progress(f"{density} fleet, {n} robots, run {k + 1}/{repeats}")
-            clock = time.perf_counter()
-            result = plan(scenario, profile=profile).plan
-            # Compiling the solvers for a grid shape met first here is warm-up, not planning.
-            planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
-            clock = time.perf_counter()
-            violations = verify_plan(scenario, result)
-            verify_s = time.perf_counter() - clock
-            if violations:
-                raise RuntimeError(f"bench plan: the plan of the {n}-robot fleet fails "
-                                   f"verification: {violations[0]}")
-            runs.append((result, planned_s, verify_s))
-        totals = [p + v for _, p, v in runs]
-        statuses = [o.status for o in runs[0][0].objects]
-        total = statistics.median(totals)
-        pairs = sum(len(scenario.avoided_by(robot)) for robot in scenario.controllable())
-        row = {"robots": n, "obstacles": len(scenario.uncontrolled()), "density": density,
-               "pairs": pairs, "near_pairs": near_pairs(scenario),
-               "planned": statuses.count(Status.PLANNED),
-               "unchanged": statuses.count(Status.UNCHANGED),
-               "infeasible": statuses.count(Status.INFEASIBLE)}
-        for stage in STAGE_COLUMNS:
-            row[stage] = statistics.median(r.timings[stage] for r, _, _ in runs)
-        row |= {"warmup_s": statistics.median(r.timings["warmup_s"] for r, _, _ in runs),
-                "plan_s": statistics.median(p for _, p, _ in runs),
-                "verify_plan_s": statistics.median(v for _, _, v in runs),
-                "total_s": total, "ms_per_robot": 1e3 * total / n,
-                "ms_per_pair": 1e3 * total / pairs if pairs else float("nan"),
-                "spread_s": max(totals) - min(totals), "repeats": repeats}
+        per_seed = [_fleet_row(fleet_scenario(n, density, s), repeats, profile, progress,
+                               f"{density} fleet, {n} robots, seed {s}")
+                    for s in range(seed, seed + seeds)]
+        row = {"robots": n, "obstacles": per_seed[0]["obstacles"], "density": density,
+               "seeds": seeds, "repeats": repeats}
+        for key in ("pairs", "near_pairs", "planned", "unchanged", "infeasible",
+                    *STAGE_COLUMNS, "warmup_s", "plan_s", "verify_plan_s", "total_s",
+                    "spread_s"):
+            row[key] = sum(r[key] for r in per_seed)
+        row["ms_per_robot"] = 1e3 * row["total_s"] / (n * seeds)
+        row["ms_per_pair"] = (1e3 * row["total_s"] / row["pairs"] if row["pairs"]
+                              else float("nan"))
         rows.append(row)
     return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def _fleet_row(scenario: Scenario, repeats: int, profile: str | None,
+               progress: Callable[[str], None] | None, label: str) -> dict:
+    """One fleet planned and verified ``repeats`` times: its counts and median times."""
+    runs = []
+    for k in range(repeats):
+        if progress:
+            progress(f"{label}, run {k + 1}/{repeats}")
+        clock = time.perf_counter()
+        result = plan(scenario, profile=profile).plan
+        # Compiling the solvers for a grid shape met first here is warm-up, not planning.
+        planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
+        clock = time.perf_counter()
+        violations = verify_plan(scenario, result)
+        verify_s = time.perf_counter() - clock
+        if violations:
+            raise RuntimeError(f"bench plan: the plan of the {label} fails "
+                               f"verification: {violations[0]}")
+        runs.append((result, planned_s, verify_s))
+    totals = [p + v for _, p, v in runs]
+    statuses = [o.status for o in runs[0][0].objects]
+    row = {"obstacles": len(scenario.uncontrolled()),
+           "pairs": sum(len(scenario.avoided_by(robot)) for robot in scenario.controllable()),
+           "near_pairs": near_pairs(scenario),
+           "planned": statuses.count(Status.PLANNED),
+           "unchanged": statuses.count(Status.UNCHANGED),
+           "infeasible": statuses.count(Status.INFEASIBLE)}
+    for stage in STAGE_COLUMNS:
+        row[stage] = statistics.median(r.timings[stage] for r, _, _ in runs)
+    return row | {"warmup_s": statistics.median(r.timings["warmup_s"] for r, _, _ in runs),
+                  "plan_s": statistics.median(p for _, p, _ in runs),
+                  "verify_plan_s": statistics.median(v for _, _, v in runs),
+                  "total_s": statistics.median(totals), "spread_s": max(totals) - min(totals)}
 
 
 def exponent(table: pd.DataFrame) -> float:
