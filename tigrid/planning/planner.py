@@ -52,6 +52,7 @@ from tigrid.planning.optimal import Infeasible, LegQP, Start, Weights, free_path
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
 from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances, relevant_many
 from tigrid.planning.trace import trace
+from tigrid.planning.trace import warm_up as trace_warm_up
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
@@ -169,9 +170,9 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     -------
     Planned
         The plan (one entry per scenario object, in scenario order; ``settings`` as used;
-        ``timings`` in seconds
-        (``warmup_s``: Taichi's start-up and JIT compilation for new grid shapes, kept
-        apart from the planning stages and from ``total_s``) and each object's legs.
+        ``timings`` in seconds (``warmup_s``: Taichi's start-up, the JIT compilation of
+        the trace kernel and of the solvers for new grid shapes, kept apart from the
+        planning stages and from ``total_s``) and each object's legs.
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
@@ -182,6 +183,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
     runtime.ensure_init()
+    trace_warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
     planned: dict[str, ObjectPlan] = {}
     legs: dict[str, tuple[Leg, ...]] = {}
