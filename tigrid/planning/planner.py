@@ -184,6 +184,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     clock = time.perf_counter()
     runtime.ensure_init()
     trace_warm_up()
+    reach.warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
     planned: dict[str, ObjectPlan] = {}
     legs: dict[str, tuple[Leg, ...]] = {}

@@ -8,15 +8,25 @@ source (the goal) is reachable within the cone. Motions are the lattice steps
 ``(c, d)`` (c cells along s, d cells along t, slope d/c inside the cone, c <= 4, d <= 8),
 plus waiting (d cells along t only) when ``v_min == 0``; a step counts only when every cell
 its segment touches is free.
+
+The recurrences run compiled: Taichi kernels on bit rows (64 cells per word, a step
+``(c, d)`` a shift by ``d`` bits, waiting a Kogge-Stone fill within the runs of free
+bits). Forward and backward are serial, row after row, since each row depends on the rows
+before it; which steps are free runs rows in parallel. Measured per planning grid (the
+paper examples and a dense 16-robot fleet, medians): forward 1.3-2.3 ms and backward
+1.1-1.7 ms where the Python integer rows they replace took 7-13 ms, the corridor 4.6-5.5
+ms against 7-9.5 ms; compiling them (or loading them from Taichi's offline cache) takes
+~0.4 s once per process, counted in the planner's ``warmup_s``.
 """
 
-from __future__ import annotations
-
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
+import taichi as ti
 
+from tigrid import runtime
 from tigrid.tolerances import SLOPE
 
 MAX_DS_CELLS = 4
@@ -25,16 +35,48 @@ MAX_DT_CELLS = 8
 
 @dataclass(frozen=True)
 class Step:
-    """A lattice step of ``c`` cells along s and ``d`` along t, with its free-segment mask."""
+    """A lattice step of ``c`` cells along s and ``d`` along t."""
 
     c: int
     d: int
     cells: tuple[tuple[int, int], ...]  # offsets of the cells its segment touches
-    ok: np.ndarray  # bool (n_s - c, n_t - d): the step from (k, m) touches only free cells
 
 
-def steps(free: np.ndarray, cone: tuple[float, float]) -> list[Step]:
-    """The lattice steps inside ``cone = (slope_min, slope_max)`` (normalised dt'/ds)."""
+@dataclass(frozen=True, eq=False)
+class Lattice:
+    """The lattice steps inside a cone, and where on one grid each is free.
+
+    Attributes
+    ----------
+    steps : tuple of Step
+    ok : ndarray of uint64, shape (len(steps), n_s, words)
+        Bit rows (bit m of row k is bit ``m % 64`` of word ``m // 64``): the step from
+        cell (k, m) touches only free cells.
+    """
+
+    steps: tuple[Step, ...]
+    ok: np.ndarray
+
+    def __iter__(self):
+        return iter(self.steps)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def kernel_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(moves, cells, first)``: each step's ``(c, d)``; every step's cell offsets,
+        step after step; where each step's cells start (and the end)."""
+        moves = np.array([(step.c, step.d) for step in self.steps],
+                         dtype=np.int32).reshape(-1, 2)
+        cells = np.array([cell for step in self.steps for cell in step.cells],
+                         dtype=np.int32).reshape(-1, 2)
+        first = np.cumsum([0] + [len(step.cells) for step in self.steps], dtype=np.int32)
+        return moves, cells, first
+
+
+def steps(free: np.ndarray, cone: tuple[float, float]) -> Lattice:
+    """The lattice steps inside ``cone = (slope_min, slope_max)`` (normalised dt'/ds),
+    and where on ``free`` each is free."""
     slope_min, slope_max = cone
     n_s, n_t = free.shape
     found = []
@@ -42,104 +84,213 @@ def steps(free: np.ndarray, cone: tuple[float, float]) -> list[Step]:
     for c in range(1, min(MAX_DS_CELLS, n_s - 1) + 1):
         for d in range(1, min(MAX_DT_CELLS, n_t - 1) + 1):
             if math.gcd(c, d) == 1 and slope_min - SLOPE <= d / c <= slope_max + SLOPE:
-                cells = _segment_cells(c, d)
-                found.append(Step(c, d, cells, _all_free(free, c, d, cells)))
-    return found
+                found.append(Step(c, d, _segment_cells(c, d)))
+    words = _words(free)
+    lattice = Lattice(tuple(found), np.zeros((max(len(found), 1), *words.shape), np.uint64))
+    if found:
+        _step_free(words, *lattice.kernel_inputs(), lattice.ok)
+    return lattice
 
 
-def forward(free: np.ndarray, start: tuple[int, int], lattice: list[Step],
+def forward(free: np.ndarray, start: tuple[int, int], lattice: Lattice,
             wait: bool) -> np.ndarray:
     """Cells reachable from ``start`` by lattice steps (and waiting, if ``wait``)."""
-    n_s, n_t = free.shape
-    # Rows are Python integers, bit m for column m: one step of one row is three
-    # operations on n_t-bit numbers instead of three numpy calls.
-    free_rows, oks = _bits(free), [_bits(step.ok) for step in lattice]
-    reach = [0] * n_s
-    reach[start[0]] = int(free[start]) << start[1]
-    for k in range(start[0], n_s):
-        row = reach[k]
-        if wait:
-            row = reach[k] = _fill_up(row, free_rows[k])
-        if not row:
-            continue
-        for step, ok in zip(lattice, oks, strict=True):
-            if k + step.c < n_s:
-                reach[k + step.c] |= (row & ok[k]) << step.d
-    return _unbits(reach, n_t)
+    out = np.zeros_like(free)
+    out[start] = free[start]
+    reached = _words(out)
+    moves, _, _ = lattice.kernel_inputs()
+    _forward(_words(free), lattice.ok, moves, int(start[0]), int(wait), reached)
+    return _mask(reached, free.shape[1])
 
 
-def backward(free: np.ndarray, target: np.ndarray, lattice: list[Step], wait: bool) -> np.ndarray:
+def backward(free: np.ndarray, target: np.ndarray, lattice: Lattice, wait: bool) -> np.ndarray:
     """Cells from which some cell of ``target`` is reachable by lattice steps."""
-    n_s, n_t = free.shape
-    oks = [_bits(step.ok) for step in lattice]
-    viable = _bits(target & free)
-    # Waiting fills towards later t, so backward it fills towards earlier t: bit-reversed.
-    reverse = _Reverse(n_t)
-    free_reversed = _bits(free[:, ::-1])
-    for k in range(n_s - 1, -1, -1):
-        row = viable[k]
-        for step, ok in zip(lattice, oks, strict=True):
-            if k + step.c < n_s:
-                row |= (viable[k + step.c] >> step.d) & ok[k]
-        if wait:
-            row = reverse(_fill_up(reverse(row), free_reversed[k]))
-        viable[k] = row
-    return _unbits(viable, n_t)
+    viable = _words(target & free)
+    moves, _, _ = lattice.kernel_inputs()
+    _backward(_words(free), lattice.ok, moves, int(wait), viable)
+    return _mask(viable, free.shape[1])
 
 
-def _fill_up(reached: int, free: int) -> int:
-    """Waiting: in each run of free bits, every bit at or after a reached one.
-
-    Adding a run's lowest reached bit carries through the rest of the run and clears it;
-    the complement of the sum marks those bits (the reached ones are put back).
-    """
-    reached &= free
-    return free & (~(free + reached) | reached)
-
-
-def _bits(mask: np.ndarray) -> list[int]:
-    """Each row of a 2-D bool array as an integer (bit m = column m)."""
-    packed = np.packbits(mask, axis=1, bitorder="little")
-    data, width = packed.tobytes(), packed.shape[1]
-    return [int.from_bytes(data[i:i + width], "little") for i in range(0, len(data), width)] \
-        if width else [0] * mask.shape[0]
-
-
-def _unbits(rows: list[int], n_t: int) -> np.ndarray:
-    """The inverse of :func:`_bits`: rows of ``n_t`` columns."""
-    width = (n_t + 7) // 8
-    data = b"".join(row.to_bytes(width, "little") for row in rows)
-    packed = np.frombuffer(data, dtype=np.uint8).reshape(len(rows), width)
-    return np.unpackbits(packed, axis=1, count=n_t, bitorder="little").astype(bool)
-
-
-class _Reverse:
-    """Reverses the order of ``n`` bits of an integer (by bytes, through a table)."""
-
-    _TABLE = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
-
-    def __init__(self, n: int):
-        self.width = (n + 7) // 8
-        self.pad = 8 * self.width - n
-
-    def __call__(self, row: int) -> int:
-        data = row.to_bytes(self.width, "little").translate(self._TABLE)[::-1]
-        return int.from_bytes(data, "little") >> self.pad
-
-
-def corridor(domain: np.ndarray, lattice: list[Step]) -> np.ndarray:
+def corridor(domain: np.ndarray, lattice: Lattice) -> np.ndarray:
     """``domain`` plus every cell that a lattice step between two domain cells touches.
 
     Lattice steps jump over cells, so the domain's cells need not be 4-connected; the
     Eikonal front (which moves between 4-neighbours) needs the cells in between.
     """
-    n_s, n_t = domain.shape
-    out = domain.copy()
-    for step in lattice:
-        used = domain[:n_s - step.c, :n_t - step.d] & domain[step.c:, step.d:] & step.ok
-        for dx, dy in step.cells:
-            out[dx:n_s - step.c + dx, dy:n_t - step.d + dy] |= used
-    return out
+    words = _words(domain)
+    out = words.copy()
+    _corridor(words, lattice.ok, *lattice.kernel_inputs(), np.zeros_like(words), out)
+    return _mask(out, domain.shape[1])
+
+
+def warm_up() -> float:
+    """Compile the kernels (once per process; Taichi's offline cache keeps them between
+    processes); the seconds it took, 0.0 when they were ready."""
+    global _warm
+    if _warm:
+        return 0.0
+    clock = time.perf_counter()
+    free = np.ones((3, 3), dtype=bool)
+    lattice = steps(free, (0.5, math.inf))
+    corridor(forward(free, (0, 0), lattice, True) & backward(free, free, lattice, True),
+             lattice)
+    _warm = True
+    return time.perf_counter() - clock
+
+
+_warm = False
+
+
+# -- bit rows: bit m of a row is bit m % 64 of its word m // 64 ------------------------------
+
+def _words(mask: np.ndarray) -> np.ndarray:
+    """Rows of a 2-D bool array as little-endian 64-bit words, shape (rows, words)
+    (Taichi initialised for the kernels that take them)."""
+    runtime.ensure_init()
+    packed = np.packbits(mask, axis=-1, bitorder="little")
+    width = 8 * max(1, -(-packed.shape[-1] // 8))
+    padded = np.zeros((*packed.shape[:-1], width), dtype=np.uint8)
+    padded[..., :packed.shape[-1]] = packed
+    return padded.view("<u8")
+
+
+def _mask(words: np.ndarray, n_t: int) -> np.ndarray:
+    """The inverse of :func:`_words`: a bool array of ``n_t`` columns."""
+    return np.unpackbits(np.ascontiguousarray(words).view(np.uint8), axis=-1, count=n_t,
+                         bitorder="little").astype(bool)
+
+
+# -- kernels (serial: each row depends on the rows before it) --------------------------------
+
+_Rows = ti.types.ndarray(dtype=ti.u64, ndim=2)
+_StepRows = ti.types.ndarray(dtype=ti.u64, ndim=3)
+_Ints = ti.types.ndarray(dtype=ti.i32, ndim=2)
+
+
+@ti.func
+def _word(rows: ti.template(), k, w):
+    """Word ``w`` of row ``k``, 0 outside the row."""
+    x = ti.u64(0)
+    if 0 <= w < rows.shape[1]:
+        x = rows[k, w]
+    return x
+
+
+@ti.func
+def _up(x, below, d):
+    """A word shifted towards higher bits by ``d`` (0 <= d < 64), filled from the word
+    below it."""
+    r = x << ti.u64(d)
+    if d > 0:
+        r |= below >> ti.u64(64 - d)
+    return r
+
+
+@ti.func
+def _down(x, above, d):
+    """A word shifted towards lower bits by ``d`` (0 <= d < 64), filled from the word
+    above it."""
+    r = x >> ti.u64(d)
+    if d > 0:
+        r |= above << ti.u64(64 - d)
+    return r
+
+
+@ti.func
+def _fill(g, p, up: ti.template()):
+    """Every bit of ``p`` joined to a bit of ``g & p`` through bits of ``p`` (towards
+    higher bits if ``up``, else lower): Kogge-Stone, six doublings for 64 bits."""
+    g &= p
+    for i in ti.static(range(6)):
+        if ti.static(up):
+            g |= p & (g << ti.u64(1 << i))
+            p &= p << ti.u64(1 << i)
+        else:
+            g |= p & (g >> ti.u64(1 << i))
+            p &= p >> ti.u64(1 << i)
+    return g
+
+
+@ti.kernel
+def _step_free(free: _Rows, moves: _Ints, cells: _Ints,
+               first: ti.types.ndarray(dtype=ti.i32, ndim=1), ok: _StepRows):
+    n_s, n_w = free.shape[0], free.shape[1]
+    # Steps and rows in parallel: each writes its own words. A step's cells include its
+    # end (c, d), so the origins whose end is off the grid come out 0.
+    for i, k in ti.ndrange(moves.shape[0], n_s):
+        if k + moves[i, 0] < n_s:
+            for w in range(n_w):
+                ok[i, k, w] = ~ti.u64(0)
+            for e in range(first[i], first[i + 1]):
+                dx, dy = cells[e, 0], cells[e, 1]
+                for w in range(n_w):
+                    ok[i, k, w] &= _down(free[k + dx, w], _word(free, k + dx, w + 1), dy)
+
+
+@ti.kernel
+def _forward(free: _Rows, ok: _StepRows, moves: _Ints, k0: ti.i32, wait: ti.i32,
+             out: _Rows):
+    n_s, n_w = free.shape[0], free.shape[1]
+    ti.loop_config(serialize=True)
+    for k in range(k0, n_s):
+        if wait:
+            # Waiting: in each run of free cells, every cell at or after a reached one;
+            # a run crossing into the next word carries this word's top bit.
+            carry = ti.u64(0)
+            for w in range(n_w):
+                g = _fill(out[k, w] | carry, free[k, w], True)
+                out[k, w] = g
+                carry = g >> ti.u64(63)
+        for i in range(moves.shape[0]):
+            c, d = moves[i, 0], moves[i, 1]
+            if k + c < n_s:
+                below = ti.u64(0)
+                for w in range(n_w):
+                    x = out[k, w] & ok[i, k, w]
+                    out[k + c, w] |= _up(x, below, d)
+                    below = x
+
+
+@ti.kernel
+def _backward(free: _Rows, ok: _StepRows, moves: _Ints, wait: ti.i32, viable: _Rows):
+    n_s, n_w = free.shape[0], free.shape[1]
+    ti.loop_config(serialize=True)
+    for j in range(n_s):
+        k = n_s - 1 - j
+        for i in range(moves.shape[0]):
+            c, d = moves[i, 0], moves[i, 1]
+            if k + c < n_s:
+                for w in range(n_w):
+                    viable[k, w] |= _down(viable[k + c, w], _word(viable, k + c, w + 1),
+                                          d) & ok[i, k, w]
+        if wait:
+            # Waiting backwards: every free cell at or before a viable one in its run.
+            carry = ti.u64(0)
+            for q in range(n_w):
+                w = n_w - 1 - q
+                g = _fill(viable[k, w] | carry, free[k, w], False)
+                viable[k, w] = g
+                carry = (g & ti.u64(1)) << ti.u64(63)
+
+
+@ti.kernel
+def _corridor(domain: _Rows, ok: _StepRows, moves: _Ints, cells: _Ints,
+              first: ti.types.ndarray(dtype=ti.i32, ndim=1), used: _Rows, out: _Rows):
+    n_s, n_w = domain.shape[0], domain.shape[1]
+    ti.loop_config(serialize=True)
+    for k in range(n_s):
+        for i in range(moves.shape[0]):
+            c, d = moves[i, 0], moves[i, 1]
+            if k + c < n_s:
+                # The steps from row k that join two domain cells (scratch: row k of
+                # used), then every cell they touch.
+                for w in range(n_w):
+                    used[k, w] = domain[k, w] & ok[i, k, w] & _down(
+                        domain[k + c, w], _word(domain, k + c, w + 1), d)
+                for e in range(first[i], first[i + 1]):
+                    dx, dy = cells[e, 0], cells[e, 1]
+                    for w in range(n_w):
+                        out[k + dx, w] |= _up(used[k, w], _word(used, k, w - 1), dy)
 
 
 def _segment_cells(c: int, d: int) -> tuple[tuple[int, int], ...]:
@@ -153,12 +304,3 @@ def _segment_cells(c: int, d: int) -> tuple[tuple[int, int], ...]:
             for dy in {math.floor(y + 0.5), math.ceil(y - 0.5)}:
                 offsets.add((dx, dy))
     return tuple(sorted(offsets))
-
-
-def _all_free(free: np.ndarray, c: int, d: int, cells) -> np.ndarray:
-    """For every origin cell, whether all ``cells`` offsets from it are free."""
-    n_s, n_t = free.shape
-    ok = np.ones((max(n_s - c, 0), max(n_t - d, 0)), dtype=bool)
-    for dx, dy in cells:
-        ok &= free[dx:n_s - c + dx, dy:n_t - d + dy]
-    return ok

@@ -1,7 +1,7 @@
-"""The bit-row reachability equals a plain numpy version of the same recurrences.
+"""The compiled reachability equals a plain numpy version of the same recurrences.
 
-The reference below is the row-by-row numpy code tigrid used before rows became
-integers; it shares nothing with them but the lattice.
+The reference below is the row-by-row numpy code tigrid used before the kernels (and the
+Python bit rows before them); it shares nothing with them but the lattice.
 """
 
 from __future__ import annotations
@@ -20,6 +20,15 @@ def _fill_up(reached, free):
     return free & (last_reached > last_blocked)
 
 
+def _ok(free, step):
+    """Whether the step from each origin cell touches only free cells."""
+    n_s, n_t = free.shape
+    ok = np.ones((max(n_s - step.c, 0), max(n_t - step.d, 0)), dtype=bool)
+    for dx, dy in step.cells:
+        ok &= free[dx:n_s - step.c + dx, dy:n_t - step.d + dy]
+    return ok
+
+
 def _forward(free, start, lattice, wait):
     n_s, n_t = free.shape
     out = np.zeros_like(free)
@@ -30,7 +39,7 @@ def _forward(free, start, lattice, wait):
         row = out[k]
         for step in lattice:
             if k + step.c < n_s:
-                out[k + step.c, step.d:] |= row[:n_t - step.d] & step.ok[k]
+                out[k + step.c, step.d:] |= row[:n_t - step.d] & _ok(free, step)[k]
     return out
 
 
@@ -40,16 +49,26 @@ def _backward(free, target, lattice, wait):
     for k in range(n_s - 1, -1, -1):
         for step in lattice:
             if k + step.c < n_s:
-                viable[k, :n_t - step.d] |= viable[k + step.c, step.d:] & step.ok[k]
+                viable[k, :n_t - step.d] |= viable[k + step.c, step.d:] & _ok(free, step)[k]
         if wait:
             viable[k] = _fill_up(viable[k][::-1], free[k][::-1])[::-1]
     return viable
 
 
+def _corridor(domain, lattice, free):
+    n_s, n_t = domain.shape
+    out = domain.copy()
+    for step in lattice:
+        used = domain[:n_s - step.c, :n_t - step.d] & domain[step.c:, step.d:] & _ok(free, step)
+        for dx, dy in step.cells:
+            out[dx:n_s - step.c + dx, dy:n_t - step.d + dy] |= used
+    return out
+
+
 @settings(max_examples=60, deadline=None)
-@given(st.integers(3, 40), st.integers(3, 70), st.floats(0.0, 0.4), st.integers(0, 2**32 - 1),
+@given(st.integers(3, 40), st.integers(3, 150), st.floats(0.0, 0.4), st.integers(0, 2**32 - 1),
        st.sampled_from([(0.5, np.inf), (0.5, 2.0), (1.0, 1.0), (0.25, 4.0)]))
-def test_bit_rows_match_the_numpy_recurrences(n_s, n_t, density, seed, cone):
+def test_kernels_match_the_numpy_recurrences(n_s, n_t, density, seed, cone):
     rng = np.random.default_rng(seed)
     free = rng.random((n_s, n_t)) >= density
     free[0, 0] = True
@@ -60,5 +79,7 @@ def test_bit_rows_match_the_numpy_recurrences(n_s, n_t, density, seed, cone):
     target = np.zeros_like(free)
     target[-1, rng.integers(n_t)] = True
     target[-1] |= rng.random(n_t) < 0.1
-    assert np.array_equal(reach.backward(free, target, lattice, wait),
-                          _backward(free, target.copy(), lattice, wait))
+    back = reach.backward(free, target, lattice, wait)
+    assert np.array_equal(back, _backward(free, target.copy(), lattice, wait))
+    domain = ahead & back
+    assert np.array_equal(reach.corridor(domain, lattice), _corridor(domain, lattice, free))
