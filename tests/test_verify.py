@@ -380,8 +380,10 @@ def test_verify_agrees_with_the_judge_on_barely_touching_pairs(case):
     sc = scenario_dict(spec, obstacle)
     plan = plan_of(sc, {"robot": samples})
     # The judge's closest approach, then radii so that the disks overlap or clear by margin.
-    gap = (judge(sc, plan, resolution=1e-4).clearance[("robot", "crossing")]
-           + spec["radius"] + obstacle["radius"])
+    # (Samples the judge finds broken, e.g. times that go backwards, have no clearance.)
+    first = judge(sc, plan, resolution=1e-4)
+    assume(not first.broken and ("robot", "crossing") in first.clearance)
+    gap = first.clearance[("robot", "crossing")] + spec["radius"] + obstacle["radius"]
     assume(math.isfinite(gap) and gap > 0.2)
     # side +1: R_i + R_j = the closest distance + margin, an overlap of depth margin.
     sc["object"][0]["radius"] = sc["object"][1]["radius"] = 0.5 * (gap + side * margin)
