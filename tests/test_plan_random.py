@@ -154,3 +154,20 @@ def test_scenarios_feasible_by_construction_are_planned(case):
     result, verdict, infeasible = judged(raw, scenario)
     assert not infeasible, result.object("robot").reason
     assert not verdict.unsafe and not verdict.unsure
+
+
+def test_a_robot_creeping_into_its_goal_is_sampled_and_judged_safe():
+    # Found by the property above (seeded run): on_time, the robot reaches its goal early
+    # and creeps in at ~1e-10 m/s until the desired time, 1e-10 m past s_end; sharpening
+    # the arrival by Newton steps on that speed threw the last sample a second back
+    # (sample times not increasing: an exception instead of a plan).
+    raw = {"name": "random", "planning": {"ds": 1.0, "after_goal": "vanish"}, "object": [
+        {"name": "robot1", "controllable": True, "priority": 1, "radius": 2.0, "speed": 5.0,
+         "v_max": 15.0, "a_max": 3.0, "start_time": 0.0, "start": [0.0, 0.0],
+         "path": [{"line": [67.05846837302903, 28.8472151075882]}]},
+        {"name": "obstacle1", "radius": 5.5, "speed": 7.0, "start_time": 8.408482142857142,
+         "start": [60.68989985042118, 35.00339720652747],
+         "path": [{"line": [33.6110712991509, 5.562999038518438]}]}]}
+    result, verdict, infeasible = judged(raw, parse_scenario(raw, "<creeping>"))
+    assert result.object("robot1").status == "planned" and not infeasible
+    assert not verdict.broken and not verdict.collides and not verdict.unsure

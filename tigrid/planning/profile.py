@@ -228,11 +228,15 @@ def _end_at(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nd
     samples, is more than the verifier allows the last step alone)."""
     s0, v0, a0, j0 = float(s[-2]), float(v[-2]), float(a[-2]), float(j[-2])
     h = float(t[-1] - t[-2])
+    limit = h + SAME_TIME
     for _ in range(3):
         speed = v0 + h * (a0 + 0.5 * h * j0)
         if not speed > 0:
             break
-        h -= (s0 + h * (v0 + h * (0.5 * a0 + h * j0 / 6.0)) - s_end) / speed
+        step = (s0 + h * (v0 + h * (0.5 * a0 + h * j0 / 6.0)) - s_end) / speed
+        if not 0 < h - step <= limit:  # as in _arrival_in_last_cycle
+            break
+        h -= step
     t[-1] = t[-2] + h
     h = float(t[-1] - t[-2])
     v[-1] = v0 + h * (a0 + 0.5 * h * j0)
@@ -250,7 +254,12 @@ def _arrival_in_last_cycle(profile: Profile) -> float:
         speed = v0 + tau * (a0 + 0.5 * j * tau)
         if not speed > 0:
             break
-        tau -= (s0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)) - profile.s_end) / speed
+        step = (s0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)) - profile.s_end) / speed
+        # A motion creeping into its goal (speed ~ 0) would be sent far off the cycle by
+        # rounding-sized misses: sharpening only moves the arrival within the cycle.
+        if not 0 < tau - step <= profile.arrival - profile.t[-2] + SAME_TIME:
+            break
+        tau -= step
     return float(tau)
 
 
