@@ -52,26 +52,22 @@ class Lattice:
     ok : ndarray of uint64, shape (len(steps), n_s, words)
         Bit rows (bit m of row k is bit ``m % 64`` of word ``m // 64``): the step from
         cell (k, m) touches only free cells.
+    moves, cells, first : ndarray of int32
+        The steps as the kernels take them: each step's ``(c, d)``; every step's cell
+        offsets, step after step; where each step's cells start (and the end).
     """
 
     steps: tuple[Step, ...]
     ok: np.ndarray
+    moves: np.ndarray
+    cells: np.ndarray
+    first: np.ndarray
 
     def __iter__(self):
         return iter(self.steps)
 
     def __len__(self) -> int:
         return len(self.steps)
-
-    def kernel_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(moves, cells, first)``: each step's ``(c, d)``; every step's cell offsets,
-        step after step; where each step's cells start (and the end)."""
-        moves = np.array([(step.c, step.d) for step in self.steps],
-                         dtype=np.int32).reshape(-1, 2)
-        cells = np.array([cell for step in self.steps for cell in step.cells],
-                         dtype=np.int32).reshape(-1, 2)
-        first = np.cumsum([0] + [len(step.cells) for step in self.steps], dtype=np.int32)
-        return moves, cells, first
 
 
 def steps(free: np.ndarray, cone: tuple[float, float]) -> Lattice:
@@ -86,9 +82,13 @@ def steps(free: np.ndarray, cone: tuple[float, float]) -> Lattice:
             if math.gcd(c, d) == 1 and slope_min - SLOPE <= d / c <= slope_max + SLOPE:
                 found.append(Step(c, d, _segment_cells(c, d)))
     words = _words(free)
-    lattice = Lattice(tuple(found), np.zeros((max(len(found), 1), *words.shape), np.uint64))
+    lattice = Lattice(
+        tuple(found), np.zeros((max(len(found), 1), *words.shape), np.uint64),
+        np.array([(step.c, step.d) for step in found], dtype=np.int32).reshape(-1, 2),
+        np.array([cell for step in found for cell in step.cells], dtype=np.int32).reshape(-1, 2),
+        np.cumsum([0] + [len(step.cells) for step in found], dtype=np.int32))
     if found:
-        _step_free(words, *lattice.kernel_inputs(), lattice.ok)
+        _step_free(words, lattice.moves, lattice.cells, lattice.first, lattice.ok)
     return lattice
 
 
@@ -98,16 +98,14 @@ def forward(free: np.ndarray, start: tuple[int, int], lattice: Lattice,
     out = np.zeros_like(free)
     out[start] = free[start]
     reached = _words(out)
-    moves, _, _ = lattice.kernel_inputs()
-    _forward(_words(free), lattice.ok, moves, int(start[0]), int(wait), reached)
+    _forward(_words(free), lattice.ok, lattice.moves, int(start[0]), int(wait), reached)
     return _mask(reached, free.shape[1])
 
 
 def backward(free: np.ndarray, target: np.ndarray, lattice: Lattice, wait: bool) -> np.ndarray:
     """Cells from which some cell of ``target`` is reachable by lattice steps."""
     viable = _words(target & free)
-    moves, _, _ = lattice.kernel_inputs()
-    _backward(_words(free), lattice.ok, moves, int(wait), viable)
+    _backward(_words(free), lattice.ok, lattice.moves, int(wait), viable)
     return _mask(viable, free.shape[1])
 
 
@@ -119,7 +117,8 @@ def corridor(domain: np.ndarray, lattice: Lattice) -> np.ndarray:
     """
     words = _words(domain)
     out = words.copy()
-    _corridor(words, lattice.ok, *lattice.kernel_inputs(), np.zeros_like(words), out)
+    _corridor(words, lattice.ok, lattice.moves, lattice.cells, lattice.first,
+              np.zeros_like(words), out)
     return _mask(out, domain.shape[1])
 
 
