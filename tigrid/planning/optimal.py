@@ -572,7 +572,8 @@ class _Problem:
             x = self._solve_once(late)
             if x is None:
                 return None
-            missed, dips = self._missed_speeds(x), self._dips(x)
+            v = self._speed_rows() @ x
+            missed, dips = self._missed_speeds(v), self._dips(x, v)
             if not (missed.any() or dips.any()):
                 if late is not None:
                     self.warm = x
@@ -719,10 +720,11 @@ class _Problem:
                 np.concatenate([cols, 2 * m + kk + 1, 2 * m + kk]),
                 np.concatenate([vals, -cc, cc]), size)
 
-    def _dips(self, x: np.ndarray) -> np.ndarray:
+    def _dips(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The samples (without their dip rows yet) whose step to the next sample dips
-        below v = 0 in solution ``x`` (beyond half the verifier's tolerance), when the
-        object may stop (``v_min = 0``: no room is kept below the speed bound)."""
+        below v = 0 in solution ``x`` (speeds ``v`` at the samples; beyond half the
+        verifier's tolerance), when the object may stop (``v_min = 0``: no room is kept
+        below the speed bound)."""
         b, m = self.qp.limits, self.n + 1
         found = np.zeros(self.sample_k.size, dtype=bool)
         if b.v_min > 0 or self.sample_k.size < 2:
@@ -730,11 +732,10 @@ class _Problem:
         k, tau = self.sample_k[:-1], self.sample_tau[:-1]
         j = (x[2 * m + k + 1] - x[2 * m + k]) / self.h[k]
         a = x[2 * m + k] + j * tau
-        v = (self._speed_rows() @ x)[:-1]
         step = np.diff(self._sample_times())
         with np.errstate(divide="ignore", invalid="ignore"):
             at = np.clip(np.where(j > 0, -a / j, 0.0), 0.0, step)
-        lowest = v + at * (a + 0.5 * j * at)
+        lowest = v[:-1] + at * (a + 0.5 * j * at)
         found[:-1] = ~self.dipping[:-1] & (lowest < -0.5 * LIMIT_RTOL * b.v_max)
         return found
 
@@ -769,11 +770,11 @@ class _Problem:
         low = np.full(high.size, b.v_min + shrink if b.v_min > 0 else 0.0)
         return low, high
 
-    def _missed_speeds(self, x: np.ndarray) -> np.ndarray:
-        """The unwatched samples where solution ``x`` breaks its speed bound: above by
-        more than half the tightening (within it, the true bound holds), below at all
-        when the bound is a stop (``v_min = 0`` has no tightening)."""
-        v = self._speed_rows() @ x
+    def _missed_speeds(self, v: np.ndarray) -> np.ndarray:
+        """The unwatched samples where a solution of speeds ``v`` at the samples breaks
+        its speed bound: above by more than half the tightening (within it, the true
+        bound holds), below at all when the bound is a stop (``v_min = 0`` has no
+        tightening)."""
         low, high = self._speed_bounds()
         slack = 0.5 * QP_TIGHTEN_RTOL * self.qp.limits.v_max
         below = low - (slack if self.qp.limits.v_min > 0 else 0.0)
