@@ -227,17 +227,7 @@ def _end_at(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nd
     ``v`` and ``a`` from that step (the stepping's drift, summed over thousands of
     samples, is more than the verifier allows the last step alone)."""
     s0, v0, a0, j0 = float(s[-2]), float(v[-2]), float(a[-2]), float(j[-2])
-    h = float(t[-1] - t[-2])
-    limit = h + SAME_TIME
-    for _ in range(3):
-        speed = v0 + h * (a0 + 0.5 * h * j0)
-        if not speed > 0:
-            break
-        step = (s0 + h * (v0 + h * (0.5 * a0 + h * j0 / 6.0)) - s_end) / speed
-        if not 0 < h - step <= limit:  # as in _arrival_in_last_cycle
-            break
-        h -= step
-    t[-1] = t[-2] + h
+    t[-1] = t[-2] + _reaching(s0, v0, a0, j0, s_end, float(t[-1] - t[-2]))
     h = float(t[-1] - t[-2])
     v[-1] = v0 + h * (a0 + 0.5 * h * j0)
     a[-1] = a0 + j0 * h
@@ -245,19 +235,26 @@ def _end_at(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nd
 
 def _arrival_in_last_cycle(profile: Profile) -> float:
     """When, from the last cycle's start, its polynomial reaches ``s_end``: the profile's
-    arrival sharpened by Newton steps to rounding, so that the last sample (at ``s_end``)
-    follows from the one before it as the verifier requires."""
+    arrival sharpened to rounding, so that the last sample (at ``s_end``) follows from
+    the one before it as the verifier requires."""
     k = profile.a.size - 1
-    s0, v0, a0, j = profile.s[k], profile.v[k], profile.a[k], profile.jerk[k]
-    tau = profile.arrival - profile.t[-2]
+    return _reaching(float(profile.s[k]), float(profile.v[k]), float(profile.a[k]),
+                     float(profile.jerk[k]), profile.s_end,
+                     float(profile.arrival - profile.t[-2]))
+
+
+def _reaching(s0: float, v0: float, a0: float, j: float, s_end: float, tau: float) -> float:
+    """When the polynomial ``s0 + v0 t + a0 t^2 / 2 + j t^3 / 6`` reaches ``s_end``: up
+    to three Newton steps from ``tau``, each kept only while it stays in ``(0, tau]``
+    (plus SAME_TIME). A motion creeping into its goal (speed ~ 0) would be sent far off
+    its step by rounding-sized misses; sharpening only moves the time within it."""
+    limit = tau + SAME_TIME
     for _ in range(3):
         speed = v0 + tau * (a0 + 0.5 * j * tau)
         if not speed > 0:
             break
-        step = (s0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)) - profile.s_end) / speed
-        # A motion creeping into its goal (speed ~ 0) would be sent far off the cycle by
-        # rounding-sized misses: sharpening only moves the arrival within the cycle.
-        if not 0 < tau - step <= profile.arrival - profile.t[-2] + SAME_TIME:
+        step = (s0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)) - s_end) / speed
+        if not 0 < tau - step <= limit:
             break
         tau -= step
     return float(tau)
