@@ -185,6 +185,16 @@ def _corner_origin(x, y, n_s, n_t):
 
 
 @ti.func
+def _corner(k0, m0, u, w, c, n_s, n_t):
+    """Corner ``c`` (0-3) of the four from :func:`_corner_origin`: its cell and its
+    bilinear weight."""
+    dk = c & 1
+    dm = c >> 1
+    weight = ti.select(dk, u, 1 - u) * ti.select(dm, w, 1 - w)
+    return _wrap(k0 + dk, n_s), _wrap(m0 + dm, n_t), weight
+
+
+@ti.func
 def _value(T: ti.template(), domain: ti.template(), x, y, z):
     """Bilinear T over the corners inside the domain (T at the nearest cell when none)."""
     n_s, n_t = T.shape[0], T.shape[1]
@@ -192,10 +202,8 @@ def _value(T: ti.template(), domain: ti.template(), x, y, z):
     total = 0.0
     weights = 0.0
     for c in range(4):
-        dk = c & 1
-        dm = c >> 1
-        weight = ti.select(dk, u, 1 - u) * ti.select(dm, w, 1 - w)
-        value = _masked(T, domain, _wrap(k0 + dk, n_s), _wrap(m0 + dm, n_t))
+        k, m, weight = _corner(k0, m0, u, w, c, n_s, n_t)
+        value = _masked(T, domain, k, m)
         if _finite(value) and weight > 0:
             total = _opaque(total + _opaque(weight * value, z), z)
             weights = _opaque(weights + weight, z)
@@ -224,11 +232,7 @@ def _direction(T: ti.template(), domain: ti.template(), free: ti.template(), x, 
     gx = 0.0
     gy = 0.0
     for c in range(4):
-        dk = c & 1
-        dm = c >> 1
-        weight = ti.select(dk, u, 1 - u) * ti.select(dm, w, 1 - w)
-        k = _wrap(k0 + dk, n_s)
-        m = _wrap(m0 + dm, n_t)
+        k, m, weight = _corner(k0, m0, u, w, c, n_s, n_t)
         if _allowed(domain, free, k, m):
             dx, dy = _descent(T, domain, k, m)
             gx = _opaque(gx + _opaque(weight * dx, z), z)
