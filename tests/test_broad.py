@@ -182,3 +182,34 @@ def test_a_jump_over_an_obstacle_keeps_the_pair():
                             [0.0, 2.0], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0])
     (found,) = broad.windows(jumping, [still], np.array([1e-3]))
     assert not found.empty
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=_SLOW_OK)
+@given(routes(), st.lists(motions("obstacle"), min_size=1, max_size=5), st.floats(0.5, 4.0))
+def test_stg_kernel_gives_the_cells_of_the_definition(path, obstacles, radius):
+    """The compiled distance test against the definition, cell by cell in numpy: the
+    smallest ``distance - threshold`` over the obstacles present in the cell's span (at
+    the clamped time), forbidden below 0, the first obstacle winning a tie. Cells within
+    1e-9 of a threshold (or of a tie) may differ by the rounding of the distance."""
+    stg = build_stg(path, radius, 5.0, 0.0, 10.0, obstacles, t0=0.0, horizon=30.0, ds=1.0)
+    s, t, ds, dt = stg.s, stg.t, stg.ds, stg.dt
+    p = path.position(s)
+    best, second = np.full(stg.shape, np.inf), np.full(stg.shape, np.inf)
+    owner = np.full(stg.shape, -1)
+    for j, o in enumerate(obstacles):
+        present = t + dt / 2 >= o.t_start
+        if o.after_goal is AfterGoal.VANISH:
+            present &= t - dt / 2 <= o.t_end
+        q = o.position(np.clip(t, o.t_start, o.t_end))
+        gap = np.hypot(p[:, None, 0] - q[None, :, 0], p[:, None, 1] - q[None, :, 1]) - (
+            radius + o.radius + ds / 2 + o.v_bound * dt / 2)
+        gap[:, ~present] = np.inf
+        closer = gap < best
+        second = np.where(closer, best, np.minimum(second, gap))
+        best[closer], owner[closer] = gap[closer], j
+    sure = np.abs(best) > 1e-9
+    event(f"forbidden cells: {int(stg.forbidden.sum()) > 0}")
+    assert np.array_equal(stg.forbidden[sure], (best < 0)[sure])
+    clear_winner = sure & (best < 0) & (second - best > 1e-9)
+    assert np.array_equal(stg.owner[clear_winner], owner[clear_winner])
+    assert np.all(stg.owner[~stg.forbidden] == -1)

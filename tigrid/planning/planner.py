@@ -51,6 +51,7 @@ from tigrid.planning.corridor import Corridor, corridor
 from tigrid.planning.optimal import Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
 from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances, relevant_many
+from tigrid.planning.stg import warm_up as stg_warm_up
 from tigrid.planning.trace import trace
 from tigrid.planning.trace import warm_up as trace_warm_up
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
@@ -185,6 +186,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     runtime.ensure_init()
     trace_warm_up()
     reach.warm_up()
+    stg_warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
     planned: dict[str, ObjectPlan] = {}
     legs: dict[str, tuple[Leg, ...]] = {}

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from tigrid import runtime
 from tigrid.check.broad import box_gap, box_gaps, box_times
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
@@ -137,11 +139,15 @@ def build_stg(path: Route, radius: float, v0: float, v_min: float, v_max: float,
 
 def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds: float,
                    dt: float, obstacles: Sequence[Motion], broad_phase: bool = True):
-    """Conservative forbidden cells and their owners (see build_stg), chunked over rows."""
+    """Conservative forbidden cells and their owners (see build_stg).
+
+    Here each obstacle is reduced to the columns it is tested in, its positions there
+    and the band of rows near it; the distances are taken by one compiled kernel
+    (:mod:`tigrid.planning._stg_kernel`).
+    """
     p_i = path.position(s)
     box_i = np.concatenate([p_i.min(axis=0), p_i.max(axis=0)])
-    best = np.full((s.size, t.size), np.inf)  # smallest (distance - threshold) so far
-    owner = np.full((s.size, t.size), -1, dtype=np.int16)
+    entries = []  # (obstacle index, threshold, first row, last row, columns, positions)
     for j, obs in enumerate(obstacles):
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
@@ -163,21 +169,50 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
             cols, p_j = cols[near], p_j[near]
             if cols.size == 0:
                 continue
-        # Only rows inside j's bounding box (grown by the threshold) can be forbidden by j.
+        # Only rows inside j's bounding box (grown by the threshold) can be forbidden by j:
+        # the band from the first to the last of them (the rows between are further than
+        # the threshold from every position, so testing them changes no cell).
         lo, hi = p_j.min(axis=0) - threshold, p_j.max(axis=0) + threshold
         rows = np.flatnonzero(np.all((p_i >= lo) & (p_i <= hi), axis=1))
-        step = max(1, _CHUNK_ELEMENTS // cols.size)
-        for r0 in range(0, rows.size, step):
-            r = rows[r0:r0 + step]
-            gap = np.hypot(p_i[r, None, 0] - p_j[None, :, 0],
-                           p_i[r, None, 1] - p_j[None, :, 1]) - threshold
-            block = np.ix_(r, cols)
-            closer = gap < best[block]
-            best[block] = np.where(closer, gap, best[block])
-            owner[block] = np.where(closer, j, owner[block])
-    forbidden = best < 0
-    owner[~forbidden] = -1
-    return forbidden, owner
+        if rows.size:
+            entries.append((j, threshold, rows[0], rows[-1], cols, p_j))
+    return _nearest(p_i, t.size, entries)
+
+
+def _nearest(p_i: np.ndarray, n_t: int, entries: list) -> tuple[np.ndarray, np.ndarray]:
+    """The forbidden cells of the rows at ``p_i`` and ``n_t`` columns, and their owners
+    (int16, -1 where free), from :func:`_exact_regions`'s entries."""
+    best = np.full((p_i.shape[0], n_t), np.inf)
+    owner = np.full(best.shape, -1, dtype=np.int32)
+    if entries:
+        runtime.ensure_init()
+        from tigrid.planning._stg_kernel import nearest_kernel
+
+        nearest_kernel(
+            np.ascontiguousarray(p_i, dtype=np.float64),
+            np.array([(e[2], e[3]) for e in entries], dtype=np.int32),
+            np.cumsum([0] + [e[4].size for e in entries], dtype=np.int32),
+            np.array([e[1] for e in entries], dtype=np.float64),
+            np.array([e[0] for e in entries], dtype=np.int32),
+            np.concatenate([e[4] for e in entries]).astype(np.int32),
+            np.ascontiguousarray(np.concatenate([e[5] for e in entries]), dtype=np.float64),
+            best, owner)
+    return best < 0, owner.astype(np.int16)
+
+
+def warm_up() -> float:
+    """Compile the distance kernel (once per process; Taichi's offline cache keeps it
+    between processes); the seconds it took, 0.0 when it was ready."""
+    global _warm
+    if _warm:
+        return 0.0
+    clock = time.perf_counter()
+    _nearest(np.zeros((1, 2)), 1, [(0, 1.0, 0, 0, np.zeros(1, dtype=int), np.zeros((1, 2)))])
+    _warm = True
+    return time.perf_counter() - clock
+
+
+_warm = False
 
 
 def _present_in_span(obs: Motion, t: np.ndarray, dt: float) -> np.ndarray:
