@@ -106,13 +106,16 @@ def corridor(stg: STG, speed_path: np.ndarray) -> Corridor:
         row[take] = candidate[take]
     found = row >= 0
     row = np.where(found, row, 0)
-    index = np.arange(n_s)[:, None]
-    # The run around `row`: after the last forbidden row below it, before the first above.
-    last_blocked = np.maximum.accumulate(np.where(stg.forbidden, index, -1), axis=0)
-    next_blocked = np.minimum.accumulate(np.where(stg.forbidden, index, n_s)[::-1],
-                                         axis=0)[::-1]
-    k_lo = last_blocked[row, cols] + 1
-    k_hi = next_blocked[row, cols] - 1
+    # The run around `row`: after the last forbidden row below it, before the first above,
+    # found among the forbidden cells numbered column by column (column * n_s + row).
+    blocked = np.flatnonzero(stg.forbidden.T)
+    at = cols * n_s + row
+    p = np.searchsorted(blocked, at)
+    below_at = blocked[np.maximum(p - 1, 0)] if blocked.size else at
+    above_at = blocked[np.minimum(p, blocked.size - 1)] if blocked.size else at
+    k_lo = np.where((p > 0) & (below_at >= cols * n_s), below_at - cols * n_s, -1) + 1
+    k_hi = np.where((p < blocked.size) & (above_at < (cols + 1) * n_s), above_at - cols * n_s,
+                    n_s) - 1
     lo = np.where(k_lo > 0, stg.s[k_lo.clip(0, n_s - 1)] - 0.5 * stg.ds, -np.inf)
     hi = np.where(k_hi < n_s - 1, stg.s[k_hi.clip(0, n_s - 1)] + 0.5 * stg.ds, np.inf)
     lo = np.where(found, lo, np.inf)

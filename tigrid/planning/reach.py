@@ -19,6 +19,7 @@ ms against 7-9.5 ms; compiling them (or loading them from Taichi's offline cache
 ~0.4 s once per process, counted in the planner's ``warmup_s``.
 """
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -292,6 +293,7 @@ def _corridor(domain: _Rows, ok: _StepRows, moves: _Ints, cells: _Ints,
                         out[k + dx, w] |= _up(used[k, w], _word(used, k, w - 1), dy)
 
 
+@functools.cache
 def _segment_cells(c: int, d: int) -> tuple[tuple[int, int], ...]:
     """Offsets of the cells the segment from (0, 0) to (c, d) touches (sampled finely)."""
     n = 2 * max(c, d)
