@@ -467,12 +467,14 @@ class _Problem:
         self.final = False
         # Sample offsets in each interval (knot k's own sample first); the arrival knot
         # is the last sample.
-        per = [np.arange(0.0, hk - SAME_TIME, qp.sample_dt) for hk in h]
-        self.sample_k = np.concatenate([np.full(p.size, k) for k, p in enumerate(per)]
-                                       + [[self.n - 1]]).astype(int)
-        self.sample_tau = np.concatenate(per + [[h[-1]]])
+        # (as np.arange(0, h_k - SAME_TIME, sample_dt) would give them, for all k at once)
+        count = np.maximum(np.ceil((h - SAME_TIME) / qp.sample_dt), 0).astype(int)
+        first = np.cumsum(count) - count
+        index = np.arange(count.sum()) - np.repeat(first, count)
+        self.sample_k = np.append(np.repeat(np.arange(self.n), count), self.n - 1)
+        self.sample_tau = np.append(index * qp.sample_dt, h[-1])
         # Sample j of interval k, as one integer (the arrival: one past the last interval's).
-        index = np.concatenate([np.arange(p.size) for p in per] + [[per[-1].size]])
+        index = np.append(index, count[-1])
         self.sample_keys = (self.sample_k.astype(np.int64) << 32) | index
         self.caps = self._lateral_caps()
         # Speed rows stand at the knots, and at the samples in between only where a
