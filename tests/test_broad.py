@@ -210,6 +210,7 @@ def test_stg_kernel_gives_the_cells_of_the_definition(path, obstacles, radius):
     sure = np.abs(best) > 1e-9
     event(f"forbidden cells: {int(stg.forbidden.sum()) > 0}")
     assert np.array_equal(stg.forbidden[sure], (best < 0)[sure])
-    clear_winner = sure & (best < 0) & (second - best > 1e-9)
+    with np.errstate(invalid="ignore"):  # inf - inf where no obstacle is present
+        clear_winner = sure & (best < 0) & (second - best > 1e-9)
     assert np.array_equal(stg.owner[clear_winner], owner[clear_winner])
     assert np.all(stg.owner[~stg.forbidden] == -1)
