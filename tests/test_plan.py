@@ -399,3 +399,31 @@ def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
     scenario = load_scenario(scenarios_dir / "crowded.toml")
     assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] \
         == [1, 1, 1]
+
+
+def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):
+    # Planners yield their profile stage as work; _plan_together runs one round of it on
+    # threads (Taichi's thread count) and hands each planner back its own value, or the
+    # exception its work raised, in the planner's order.
+    import threading
+
+    from tigrid.planning import planner
+
+    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
+    started = threading.Barrier(2, timeout=30)  # both works of a round run at once
+
+    class Fake:
+        def __init__(self, k):
+            self.k = k
+
+        def run(self):
+            def work():
+                started.wait()
+                return threading.current_thread() is threading.main_thread(), self.k
+            (on_main, k), error, seconds = yield planner._Work(work)
+            assert error is None and seconds >= 0
+            _, error, _ = yield planner._Work(lambda: [1][self.k + 1])
+            return on_main, k, type(error).__name__
+
+    assert planner._plan_together([Fake(0), Fake(1)], None, {}) == [
+        (False, 0, "IndexError"), (False, 1, "IndexError")]

@@ -16,17 +16,22 @@ Objects whose planning cannot depend on each other (:func:`_independent`: their 
 so far apart that neither can forbid a cell of the other's STG, whatever its motion) are
 planned side by side, consecutive ones in priority order: their Eikonal fronts, which are
 final at the same time, are solved together (:func:`tigrid.planning.eikonal.solve_many`),
-so that the parallel relaxation has work for every thread. Their plans are the ones
-planning them one after the other gives.
+so that the parallel relaxation has work for every thread, and their profile stages
+(Clarabel leaves the GIL while it solves; no Taichi) run on threads beside each other and
+beside that solve.
+Their plans are the ones planning them one after the other gives.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections import defaultdict
-from collections.abc import Generator, Mapping
+from collections.abc import Callable, Generator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -145,7 +150,24 @@ class _Blocked(Exception):
 # What a planner yields when it needs a front: the arguments of eikonal.solve (speed,
 # source, spacing); it is sent the arrival-time field back.
 _Front = tuple
-_Planning = Generator[_Front, np.ndarray, tuple[ObjectPlan, tuple["Leg", ...]]]
+
+
+@dataclass(frozen=True, eq=False)
+class _Work:
+    """What a planner yields for a leg's profile stage: ``run()`` computes it. It is sent
+    back ``(value, error, seconds)``: what ``run`` returned (None if it raised), the
+    exception it raised (None if none) and the seconds it took.
+
+    :func:`_plan_together` runs the work of robots planned side by side on threads, beside
+    each other and beside their fronts' solve: it is numpy, scipy and Clarabel (which
+    leaves the GIL while it factors and solves), never Taichi, whose kernels run on the
+    thread that plans.
+    """
+
+    run: Callable[[], Any]
+
+
+_Planning = Generator[_Front | _Work, Any, tuple[ObjectPlan, tuple["Leg", ...]]]
 
 
 def plan(scenario: Scenario, *, solver: str | Solver | None = None,
@@ -261,32 +283,78 @@ def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
                    timings: dict[str, float]) -> list[tuple[ObjectPlan, tuple[Leg, ...]]]:
-    """Run independent planners side by side; whenever all that still plan wait for a
-    front, their fronts are solved in one :func:`tigrid.planning.eikonal.solve_many`."""
+    """Run independent planners side by side. Whenever all that still plan wait, their
+    fronts are solved in one :func:`tigrid.planning.eikonal.solve_many` and, meanwhile,
+    their profile stages (:class:`_Work`) run on up to Taichi's thread count of threads.
+    Each planner gets what it would alone, in the same order: the plans are the same."""
     runs = [planner.run() for planner in planners]
     results: list = [None] * len(runs)
-    waiting: dict[int, _Front] = {}
+    waiting: dict[int, _Front | _Work] = {}
+    threads = runtime.settings()["threads"] if len(planners) > 1 else 1
 
-    def advance(k: int, field: np.ndarray | None) -> None:
+    def advance(k: int, sent: Any) -> None:
         try:
-            waiting[k] = runs[k].send(field)
+            waiting[k] = runs[k].send(sent)
         except StopIteration as done:
             results[k] = done.value
 
-    for k in range(len(runs)):
-        advance(k, None)
-    while waiting:
-        order = sorted(waiting)
-        fronts = [waiting.pop(k) for k in order]
-        solver = settings.solver.value
-        timings["warmup_s"] += eikonal.warm_up_many([front[0].shape for front in fronts],
-                                                    [front[2] for front in fronts], solver)
-        clock = time.perf_counter()
-        fields = eikonal.solve_many(fronts, solver=solver)
-        timings["solve_s"] += time.perf_counter() - clock
-        for k, field in zip(order, fields, strict=True):
-            advance(k, field)
+    with ThreadPoolExecutor(threads) if threads > 1 else _Inline() as pool:
+        for k in range(len(runs)):
+            advance(k, None)
+        while waiting:
+            order = sorted(waiting)
+            works = {k: pool.submit(_timed, waiting.pop(k).run) for k in order
+                     if isinstance(waiting[k], _Work)}
+            fronts = [k for k in order if k not in works]
+            sent = dict(zip(fronts, _solve_fronts([waiting.pop(k) for k in fronts],
+                                                  settings, timings), strict=True))
+            sent.update((k, work.result()) for k, work in works.items())
+            for k in order:
+                advance(k, sent[k])
     return results
+
+
+def _solve_fronts(fronts: list[_Front], settings: Settings,
+                  timings: dict[str, float]) -> list[np.ndarray]:
+    if not fronts:
+        return []
+    solver = settings.solver.value
+    timings["warmup_s"] += eikonal.warm_up_many([front[0].shape for front in fronts],
+                                                [front[2] for front in fronts], solver)
+    clock = time.perf_counter()
+    fields = eikonal.solve_many(fronts, solver=solver)
+    timings["solve_s"] += time.perf_counter() - clock
+    return fields
+
+
+def _timed(run: Callable[[], Any]) -> tuple[Any, Exception | None, float]:
+    """What a :class:`_Work` is sent back."""
+    clock = time.perf_counter()
+    try:
+        return run(), None, time.perf_counter() - clock
+    except Exception as exc:  # handed to the planner, which raises it where it asked
+        return None, exc, time.perf_counter() - clock
+
+
+class _Inline:
+    """A one-thread stand-in for the executor: ``submit`` runs at once, in this thread."""
+
+    def __enter__(self) -> _Inline:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def submit(self, fn: Callable, *args) -> _Done:
+        return _Done(fn(*args))
+
+
+@dataclass(frozen=True)
+class _Done:
+    value: Any
+
+    def result(self) -> Any:
+        return self.value
 
 
 def _with_mates(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan, mates: list[Motion],
@@ -417,7 +485,7 @@ class _ObjectPlanner:
     # -- one attempt -------------------------------------------------------------------------
 
     def _attempt(self, ds: float, slowdown_cells: float, preview: float | None,
-                 goal: str) -> Generator[_Front, np.ndarray, tuple[Profile, list[Leg]]]:
+                 goal: str) -> Generator[_Front | _Work, Any, tuple[Profile, list[Leg]]]:
         t_a, s_a, v_a, a_a = self.obj.start_time, 0.0, self.obj.speed, None
         profiles, legs = [], []
         for s_end, desired in self.legs:
@@ -431,18 +499,18 @@ class _ObjectPlanner:
             if goal == "free":
                 aim = t_a + free_path_time(s_end - s_a, v_a, self.obj.v_max, self.obj.a_max)
             leg = yield from self._leg(s_a, s_end, t_a, aim, ds, slowdown_cells, goal)
-            clock = time.perf_counter()
-            try:
-                if preview is None:
-                    profile = self._optimal(leg, Start(t_a, s_a, v_a, a_a), s_end, desired)
-                else:
-                    profile = track(leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
-                                    cycle=self.settings.control_cycle, preview=preview,
-                                    s_end=s_end,
-                                    t_limit=self.t_limit + self.path.length / self.obj.v_max)
-            finally:  # an attempt that fails here took its time as well
-                elapsed = time.perf_counter() - clock
-                self.timings["profile_s"] += elapsed
+            if preview is None:
+                work = functools.partial(self._optimal, leg, Start(t_a, s_a, v_a, a_a),
+                                         s_end, desired)
+            else:
+                work = functools.partial(
+                    track, leg.speed_path, t0=t_a, v_start=v_a, limits=self.limits,
+                    cycle=self.settings.control_cycle, preview=preview, s_end=s_end,
+                    t_limit=self.t_limit + self.path.length / self.obj.v_max)
+            profile, error, elapsed = yield _Work(work)
+            self.timings["profile_s"] += elapsed  # a failed attempt took its time as well
+            if error is not None:
+                raise error
             if profile is None:
                 raise _Blocked(f"the velocity profile does not reach s={s_end:g} by "
                                f"t={self.t_limit:g} s (the planning horizon)")
