@@ -214,3 +214,13 @@ def test_stg_kernel_gives_the_cells_of_the_definition(path, obstacles, radius):
         clear_winner = sure & (best < 0) & (second - best > 1e-9)
     assert np.array_equal(stg.owner[clear_winner], owner[clear_winner])
     assert np.all(stg.owner[~stg.forbidden] == -1)
+
+
+def test_stg_kernel_gives_a_tie_to_the_first_obstacle():
+    # Two copies of one crossing obstacle: every cell they forbid is the first one's.
+    path = Route((0.0, 0.0), [Line((60.0, 0.0))])
+    crossing = Route((30.0, -30.0), [Line((30.0, 30.0))])
+    twins = [NominalMotion(crossing, 2.0, name, 5.0, 1.0) for name in ("first", "second")]
+    stg = build_stg(path, 2.0, 5.0, 0.0, 10.0, twins, t0=0.0, horizon=20.0, ds=1.0)
+    assert stg.forbidden.any()
+    assert np.all(stg.owner[stg.forbidden] == 0)

@@ -402,28 +402,38 @@ def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
 
 
 def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):
-    # Planners yield their profile stage as work; _plan_together runs one round of it on
-    # threads (Taichi's thread count) and hands each planner back its own value, or the
-    # exception its work raised, in the planner's order.
+    # Planners yield their profile stage as work; _plan_together runs a round's work on
+    # threads (Taichi's thread count) while it solves the round's fronts, and hands each
+    # planner back its own value, or the exception its work raised.
     import threading
 
     from tigrid.planning import planner
 
     monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
-    started = threading.Barrier(2, timeout=30)  # both works of a round run at once
+    monkeypatch.setattr(planner, "_solve_fronts",
+                        lambda fronts, settings, timings: [f"field of {f}" for f in fronts])
+    meet = threading.Barrier(2, timeout=30)  # the first round's two works run at once
+
+    def returns_then_raises():
+        def work():
+            meet.wait()
+            return threading.current_thread() is threading.main_thread(), "a"
+        (on_main, value), error, seconds = yield planner._Work(work)
+        assert error is None and seconds >= 0
+        _, error, _ = yield planner._Work(lambda: {}["missing"])
+        return on_main, value, type(error).__name__
+
+    def raises():
+        value, error, _ = yield planner._Work(lambda: [meet.wait()][1])
+        return value, type(error).__name__
+
+    def front():
+        return (yield "front")
 
     class Fake:
-        def __init__(self, k):
-            self.k = k
+        def __init__(self, run):
+            self.run = run
 
-        def run(self):
-            def work():
-                started.wait()
-                return threading.current_thread() is threading.main_thread(), self.k
-            (on_main, k), error, seconds = yield planner._Work(work)
-            assert error is None and seconds >= 0
-            _, error, _ = yield planner._Work(lambda: [1][self.k + 1])
-            return on_main, k, type(error).__name__
-
-    assert planner._plan_together([Fake(0), Fake(1)], None, {}) == [
-        (False, 0, "IndexError"), (False, 1, "IndexError")]
+    assert planner._plan_together([Fake(returns_then_raises), Fake(raises), Fake(front)],
+                                  None, {}) == [(False, "a", "KeyError"), (None, "IndexError"),
+                                                "field of front"]

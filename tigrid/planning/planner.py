@@ -24,6 +24,7 @@ Their plans are the ones planning them one after the other gives.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import time
@@ -194,8 +195,10 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     Planned
         The plan (one entry per scenario object, in scenario order; ``settings`` as used;
         ``timings`` in seconds (``warmup_s``: Taichi's start-up, the JIT compilation of
-        the trace kernel and of the solvers for new grid shapes, kept apart from the
-        planning stages and from ``total_s``) and each object's legs.
+        the trace, reachability and STG kernels and of the solvers for new grid shapes,
+        kept apart from the planning stages and from ``total_s``; ``profile_s`` adds up
+        the wall time of each robot's profile stages, which robots planned side by side
+        run at once) and each object's legs.
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
@@ -298,17 +301,18 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
         except StopIteration as done:
             results[k] = done.value
 
-    with ThreadPoolExecutor(threads) if threads > 1 else _Inline() as pool:
+    with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as pool:
         for k in range(len(runs)):
             advance(k, None)
         while waiting:
             order = sorted(waiting)
-            works = {k: pool.submit(_timed, waiting.pop(k).run) for k in order
-                     if isinstance(waiting[k], _Work)}
+            works = {k: waiting.pop(k).run for k in order if isinstance(waiting[k], _Work)}
+            running = {k: pool.submit(_timed, run) for k, run in works.items()} if pool else {}
             fronts = [k for k in order if k not in works]
             sent = dict(zip(fronts, _solve_fronts([waiting.pop(k) for k in fronts],
                                                   settings, timings), strict=True))
-            sent.update((k, work.result()) for k, work in works.items())
+            sent.update((k, running[k].result() if pool else _timed(run))
+                        for k, run in works.items())
             for k in order:
                 advance(k, sent[k])
     return results
@@ -316,6 +320,8 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
 
 def _solve_fronts(fronts: list[_Front], settings: Settings,
                   timings: dict[str, float]) -> list[np.ndarray]:
+    """The arrival-time fields of ``fronts`` in one :func:`eikonal.solve_many` (on this
+    thread: Taichi's), with the compilation of new shapes kept apart in ``warmup_s``."""
     if not fronts:
         return []
     solver = settings.solver.value
@@ -334,27 +340,6 @@ def _timed(run: Callable[[], Any]) -> tuple[Any, Exception | None, float]:
         return run(), None, time.perf_counter() - clock
     except Exception as exc:  # handed to the planner, which raises it where it asked
         return None, exc, time.perf_counter() - clock
-
-
-class _Inline:
-    """A one-thread stand-in for the executor: ``submit`` runs at once, in this thread."""
-
-    def __enter__(self) -> _Inline:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        return None
-
-    def submit(self, fn: Callable, *args) -> _Done:
-        return _Done(fn(*args))
-
-
-@dataclass(frozen=True)
-class _Done:
-    value: Any
-
-    def result(self) -> Any:
-        return self.value
 
 
 def _with_mates(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan, mates: list[Motion],

@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -147,7 +148,7 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
     """
     p_i = path.position(s)
     box_i = np.concatenate([p_i.min(axis=0), p_i.max(axis=0)])
-    entries = []  # (obstacle index, threshold, first row, last row, columns, positions)
+    entries: list[_Entry] = []
     for j, obs in enumerate(obstacles):
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
@@ -175,13 +176,41 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
         lo, hi = p_j.min(axis=0) - threshold, p_j.max(axis=0) + threshold
         rows = np.flatnonzero(np.all((p_i >= lo) & (p_i <= hi), axis=1))
         if rows.size:
-            entries.append((j, threshold, rows[0], rows[-1], cols, p_j))
+            entries.append(_Entry(j, threshold, int(rows[0]), int(rows[-1]), cols, p_j))
     return _nearest(p_i, t.size, entries)
 
 
-def _nearest(p_i: np.ndarray, n_t: int, entries: list) -> tuple[np.ndarray, np.ndarray]:
-    """The forbidden cells of the rows at ``p_i`` and ``n_t`` columns, and their owners
-    (int16, -1 where free), from :func:`_exact_regions`'s entries."""
+class _Entry(NamedTuple):
+    """One obstacle as the distance kernel tests it."""
+
+    index: int             # into the obstacles (the owner it gives a cell)
+    threshold: float       # R_i + R_j + ds/2 + v_bound_j dt/2
+    first_row: int         # the band of rows it is tested on
+    last_row: int
+    cols: np.ndarray       # the columns it is tested in
+    positions: np.ndarray  # its position at each of them, shape (cols.size, 2)
+
+
+def _nearest(p_i: np.ndarray, n_t: int,
+             entries: Sequence[_Entry]) -> tuple[np.ndarray, np.ndarray]:
+    """Forbidden cells and owners from the compiled distance test.
+
+    Parameters
+    ----------
+    p_i : ndarray, shape (n_s, 2)
+        The dominant object's position at each row.
+    n_t : int
+        Columns of the grid.
+    entries : sequence of _Entry
+        The obstacles to test, in obstacle order.
+
+    Returns
+    -------
+    forbidden : ndarray of bool, shape (n_s, n_t)
+    owner : ndarray of int16, shape (n_s, n_t)
+        The obstacle whose ``distance - threshold`` is smallest (the first on a tie),
+        -1 where free.
+    """
     best = np.full((p_i.shape[0], n_t), np.inf)
     owner = np.full(best.shape, -1, dtype=np.int32)
     if entries:
@@ -190,12 +219,13 @@ def _nearest(p_i: np.ndarray, n_t: int, entries: list) -> tuple[np.ndarray, np.n
 
         nearest_kernel(
             np.ascontiguousarray(p_i, dtype=np.float64),
-            np.array([(e[2], e[3]) for e in entries], dtype=np.int32),
-            np.cumsum([0] + [e[4].size for e in entries], dtype=np.int32),
-            np.array([e[1] for e in entries], dtype=np.float64),
-            np.array([e[0] for e in entries], dtype=np.int32),
-            np.concatenate([e[4] for e in entries]).astype(np.int32),
-            np.ascontiguousarray(np.concatenate([e[5] for e in entries]), dtype=np.float64),
+            np.array([(e.first_row, e.last_row) for e in entries], dtype=np.int32),
+            np.cumsum([0] + [e.cols.size for e in entries], dtype=np.int32),
+            np.array([e.threshold for e in entries], dtype=np.float64),
+            np.array([e.index for e in entries], dtype=np.int32),
+            np.concatenate([e.cols for e in entries]).astype(np.int32),
+            np.ascontiguousarray(np.concatenate([e.positions for e in entries]),
+                                 dtype=np.float64),
             best, owner)
     return best < 0, owner.astype(np.int16)
 
@@ -207,7 +237,7 @@ def warm_up() -> float:
     if _warm:
         return 0.0
     clock = time.perf_counter()
-    _nearest(np.zeros((1, 2)), 1, [(0, 1.0, 0, 0, np.zeros(1, dtype=int), np.zeros((1, 2)))])
+    _nearest(np.zeros((1, 2)), 1, [_Entry(0, 1.0, 0, 0, np.zeros(1, dtype=int), np.zeros((1, 2)))])
     _warm = True
     return time.perf_counter() - clock
 
