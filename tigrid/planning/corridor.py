@@ -107,15 +107,14 @@ def corridor(stg: STG, speed_path: np.ndarray) -> Corridor:
     found = row >= 0
     row = np.where(found, row, 0)
     # The run around `row`: after the last forbidden row below it, before the first above,
-    # found among the forbidden cells numbered column by column (column * n_s + row).
-    blocked = np.flatnonzero(stg.forbidden.T)
-    at = cols * n_s + row
-    p = np.searchsorted(blocked, at)
-    below_at = blocked[np.maximum(p - 1, 0)] if blocked.size else at
-    above_at = blocked[np.minimum(p, blocked.size - 1)] if blocked.size else at
-    k_lo = np.where((p > 0) & (below_at >= cols * n_s), below_at - cols * n_s, -1) + 1
-    k_hi = np.where((p < blocked.size) & (above_at < (cols + 1) * n_s), above_at - cols * n_s,
-                    n_s) - 1
+    # found among the forbidden cells numbered column by column (column * n_s + row),
+    # between two sentinels outside every column.
+    blocked = np.concatenate([[-1], np.flatnonzero(stg.forbidden.T), [stg.forbidden.size]])
+    base = cols * n_s
+    p = np.searchsorted(blocked, base + row)
+    below, above = blocked[p - 1] - base, blocked[p] - base
+    k_lo = np.where(below >= 0, below, -1) + 1
+    k_hi = np.where(above < n_s, above, n_s) - 1
     lo = np.where(k_lo > 0, stg.s[k_lo.clip(0, n_s - 1)] - 0.5 * stg.ds, -np.inf)
     hi = np.where(k_hi < n_s - 1, stg.s[k_hi.clip(0, n_s - 1)] + 0.5 * stg.ds, np.inf)
     lo = np.where(found, lo, np.inf)

@@ -18,8 +18,7 @@ planned side by side, consecutive ones in priority order: their Eikonal fronts, 
 final at the same time, are solved together (:func:`tigrid.planning.eikonal.solve_many`),
 so that the parallel relaxation has work for every thread, and their profile stages
 (Clarabel leaves the GIL while it solves; no Taichi) run on threads beside each other and
-beside that solve.
-Their plans are the ones planning them one after the other gives.
+beside that solve. Their plans are the ones planning them one after the other gives.
 """
 
 from __future__ import annotations
