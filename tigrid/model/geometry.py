@@ -6,6 +6,7 @@ trailing axis of 2 (x, y).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -66,6 +67,7 @@ class Route:
         corners = np.array(corners, dtype=float)
         self.box = np.concatenate([corners.min(axis=0), corners.max(axis=0)])
         self._lines_only = not np.any(self._turn)
+        self._single_line = self._lines_only and n == 1
         # A path of lines only is the polyline through these points.
         self.vertices = np.vstack([self._p0, self.end]) if self._lines_only else None
         self.segment_ends = np.cumsum(lengths)
@@ -83,6 +85,9 @@ class Route:
 
     def position(self, s: ArrayLike) -> np.ndarray:
         """Point at arc length s, shape ``s.shape + (2,)``; s is clipped to [0, L]."""
+        if self._single_line:  # what the general case gives with idx = 0, u = s, faster
+            s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+            return self._p0[0] + s[..., None] * self._dir[0]
         idx, u = self._locate(s)
         line = self._p0[idx] + u[..., None] * self._dir[idx]
         if self._lines_only:
@@ -123,8 +128,18 @@ class Route:
 
 
 def path_of(obj: ObjectSpec) -> Route:
-    """The path of a scenario object."""
-    return Route(obj.start, obj.path)
+    """The path of a scenario object (one :class:`Route` per start and segments: routes
+    are read-only and planning asks for each object's many times)."""
+    return _route(obj.start, obj.path)
+
+
+@functools.lru_cache(maxsize=4096)
+def _route(start: Point, segments: tuple) -> Route:
+    route = Route(start, segments)
+    for value in vars(route).values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    return route
 
 
 def desired_arrival(obj: ObjectSpec) -> float:

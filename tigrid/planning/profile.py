@@ -209,15 +209,16 @@ def _stepped(t: np.ndarray, a: np.ndarray, j: np.ndarray, s0: float,
     between an obstacle and its own path was declared infeasible for it). Stepping
     drifts from the knots by a few units of rounding per step, far below every bound's
     tolerance, and the planner verifies the samples themselves.
+
+    The steps are sums in order: ``np.add.accumulate`` adds left to right, one after
+    the other, so ``v[k + 1] = v[k] + dv[k]`` (and then ``s``) come out as the loop over
+    the samples gives them, bit for bit.
     """
-    h = np.diff(t).tolist()
-    a_list, j_list = a.tolist(), j.tolist()
-    s, v = [s0], [v0]
-    for k, hk in enumerate(h):
-        sk, vk, ak, jk = s[-1], v[-1], a_list[k], j_list[k]
-        s.append(sk + hk * (vk + hk * (0.5 * ak + hk * jk / 6.0)))
-        v.append(vk + hk * (ak + 0.5 * hk * jk))
-    return np.array(s), np.array(v)
+    h = np.diff(t)
+    a, j = a[:-1], j[:-1]
+    v = np.add.accumulate(np.concatenate([[v0], h * (a + 0.5 * h * j)]))
+    s = np.add.accumulate(np.concatenate([[s0], h * (v[:-1] + h * (0.5 * a + h * j / 6.0))]))
+    return s, v
 
 
 def _end_at(t: np.ndarray, s: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,

@@ -53,15 +53,17 @@ class Lattice:
     ok : ndarray of uint64, shape (len(steps), n_s, words)
         Bit rows (bit m of row k is bit ``m % 64`` of word ``m // 64``): the step from
         cell (k, m) touches only free cells.
-    moves, cells, first : ndarray of int32
-        The steps as the kernels take them: each step's ``(c, d)``; every step's cell
-        offsets, step after step; where each step's cells start (and the end).
+    moves, spans, first : ndarray of int32
+        The steps as the kernels take them: each step's ``(c, d)``; every step's cells
+        as runs along t, step after step (``(dx, dy, length)``: the cells ``(dx, dy)``
+        to ``(dx, dy + length - 1)``; :func:`_spans`); where each step's runs start (and
+        the end).
     """
 
     steps: tuple[Step, ...]
     ok: np.ndarray
     moves: np.ndarray
-    cells: np.ndarray
+    spans: np.ndarray
     first: np.ndarray
 
     def __iter__(self):
@@ -83,13 +85,18 @@ def steps(free: np.ndarray, cone: tuple[float, float]) -> Lattice:
             if math.gcd(c, d) == 1 and slope_min - SLOPE <= d / c <= slope_max + SLOPE:
                 found.append(Step(c, d, _segment_cells(c, d)))
     words = _words(free)
+    spans = [_spans(step.cells) for step in found]
     lattice = Lattice(
         tuple(found), np.zeros((max(len(found), 1), *words.shape), np.uint64),
         np.array([(step.c, step.d) for step in found], dtype=np.int32).reshape(-1, 2),
-        np.array([cell for step in found for cell in step.cells], dtype=np.int32).reshape(-1, 2),
-        np.cumsum([0] + [len(step.cells) for step in found], dtype=np.int32))
+        np.array([run for runs in spans for run in runs], dtype=np.int32).reshape(-1, 3),
+        np.cumsum([0] + [len(runs) for runs in spans], dtype=np.int32))
     if found:
-        _step_free(words, lattice.moves, lattice.cells, lattice.first, lattice.ok)
+        longest = int(lattice.spans[:, 2].max())
+        # and a word of zeros after each row: the shifts need no test at its end
+        runs = np.zeros((longest, words.shape[0], words.shape[1] + 1), np.uint64)
+        _free_runs(words, runs)
+        _step_free(runs, lattice.moves, lattice.spans, lattice.first, lattice.ok)
     return lattice
 
 
@@ -117,9 +124,12 @@ def corridor(domain: np.ndarray, lattice: Lattice) -> np.ndarray:
     Eikonal front (which moves between 4-neighbours) needs the cells in between.
     """
     words = _words(domain)
-    out = words.copy()
-    _corridor(words, lattice.ok, lattice.moves, lattice.cells, lattice.first,
-              np.zeros_like(words), out)
+    n_steps = lattice.ok.shape[0]
+    used = np.empty(lattice.ok.shape, np.uint64)
+    extent = np.empty((n_steps, words.shape[0], 2), np.int32)
+    _used_steps(words, lattice.ok, lattice.moves, used, extent)
+    out = np.empty_like(words)
+    _corridor(words, used, extent, lattice.spans, lattice.first, out)
     return _mask(out, domain.shape[1])
 
 
@@ -212,19 +222,32 @@ def _fill(g, p, up: ti.template()):
 
 
 @ti.kernel
-def _step_free(free: _Rows, moves: _Ints, cells: _Ints,
+def _free_runs(free: _Rows, runs: _StepRows):
+    # runs[L - 1]: bit m set where the L cells m, ..., m + L - 1 of the row are all free.
+    for k in range(free.shape[0]):
+        for w in range(free.shape[1]):
+            x = free[k, w]
+            runs[0, k, w] = x
+            for length in range(1, runs.shape[0]):
+                x &= _down(free[k, w], _word(free, k, w + 1), length)
+                runs[length, k, w] = x
+
+
+@ti.kernel
+def _step_free(runs: _StepRows, moves: _Ints, spans: _Ints,
                first: ti.types.ndarray(dtype=ti.i32, ndim=1), ok: _StepRows):
-    n_s, n_w = free.shape[0], free.shape[1]
-    # Steps and rows in parallel: each writes its own words. A step's cells include its
-    # end (c, d), so the origins whose end is off the grid come out 0.
+    n_s, n_w = ok.shape[1], ok.shape[2]
+    # Steps and rows in parallel: each writes its own words, the AND of the step's runs of
+    # cells. A step's cells include its end (c, d), so the origins whose end is off the
+    # grid come out 0.
     for i, k in ti.ndrange(moves.shape[0], n_s):
         if k + moves[i, 0] < n_s:
             for w in range(n_w):
                 ok[i, k, w] = ~ti.u64(0)
             for e in range(first[i], first[i + 1]):
-                dx, dy = cells[e, 0], cells[e, 1]
+                dx, dy, run = spans[e, 0], spans[e, 1], spans[e, 2] - 1
                 for w in range(n_w):
-                    ok[i, k, w] &= _down(free[k + dx, w], _word(free, k + dx, w + 1), dy)
+                    ok[i, k, w] &= _down(runs[run, k + dx, w], runs[run, k + dx, w + 1], dy)
 
 
 @ti.kernel
@@ -274,23 +297,61 @@ def _backward(free: _Rows, ok: _StepRows, moves: _Ints, wait: ti.i32, viable: _R
 
 
 @ti.kernel
-def _corridor(domain: _Rows, ok: _StepRows, moves: _Ints, cells: _Ints,
-              first: ti.types.ndarray(dtype=ti.i32, ndim=1), used: _Rows, out: _Rows):
+def _used_steps(domain: _Rows, ok: _StepRows, moves: _Ints, used: _StepRows,
+                extent: ti.types.ndarray(dtype=ti.i32, ndim=3)):
+    # used[i, k]: the steps i from row k that join two domain cells; extent[i, k]: the
+    # first and last of its words that are not 0 (first > last: none).
     n_s, n_w = domain.shape[0], domain.shape[1]
-    ti.loop_config(serialize=True)
-    for k in range(n_s):
-        for i in range(moves.shape[0]):
-            c, d = moves[i, 0], moves[i, 1]
-            if k + c < n_s:
-                # The steps from row k that join two domain cells (scratch: row k of
-                # used), then every cell they touch.
-                for w in range(n_w):
-                    used[k, w] = domain[k, w] & ok[i, k, w] & _down(
-                        domain[k + c, w], _word(domain, k + c, w + 1), d)
-                for e in range(first[i], first[i + 1]):
-                    dx, dy = cells[e, 0], cells[e, 1]
-                    for w in range(n_w):
-                        out[k + dx, w] |= _up(used[k, w], _word(used, k, w - 1), dy)
+    for i, k in ti.ndrange(moves.shape[0], n_s):
+        c, d = moves[i, 0], moves[i, 1]
+        lo, hi = n_w, -1
+        for w in range(n_w):
+            x = ti.u64(0)
+            if k + c < n_s and domain[k, w] != 0:
+                x = domain[k, w] & ok[i, k, w] & _down(domain[k + c, w],
+                                                      _word(domain, k + c, w + 1), d)
+            used[i, k, w] = x
+            if x != 0:
+                lo = ti.min(lo, w)
+                hi = w
+        extent[i, k, 0] = lo
+        extent[i, k, 1] = hi
+
+
+@ti.kernel
+def _corridor(domain: _Rows, used: _StepRows, extent: ti.types.ndarray(dtype=ti.i32, ndim=3),
+              spans: _Ints, first: ti.types.ndarray(dtype=ti.i32, ndim=1), out: _Rows):
+    # Words in parallel (rows alone are too few for Taichi to share them out), each
+    # gathering the cells of the used steps that touch it: word w of row r takes the run
+    # (dx, dy, length) of a step from row r - dx, shifted up by dy to dy + length - 1 bits
+    # (a word's top bits go into the word above).
+    n_s, n_w = domain.shape[0], domain.shape[1]
+    for r, w in ti.ndrange(n_s, n_w):
+        bits = domain[r, w]
+        for i in range(used.shape[0]):
+            for e in range(first[i], first[i + 1]):
+                k = r - spans[e, 0]
+                if k >= 0 and extent[i, k, 0] <= w <= extent[i, k, 1] + 1:
+                    dy, run = spans[e, 1], spans[e, 2]
+                    below = ti.u64(0)
+                    if w > 0:
+                        below = used[i, k, w - 1]
+                    x = used[i, k, w]
+                    for q in range(run):
+                        bits |= _up(x, below, dy + q)
+        out[r, w] = bits
+
+
+@functools.cache
+def _spans(cells: tuple[tuple[int, int], ...]) -> tuple[tuple[int, int, int], ...]:
+    """Cell offsets as runs ``(dx, dy, length)`` of consecutive dy at each dx."""
+    runs: list[list[int]] = []
+    for dx, dy in sorted(cells):
+        if runs and runs[-1][0] == dx and runs[-1][1] + runs[-1][2] == dy:
+            runs[-1][2] += 1
+        else:
+            runs.append([dx, dy, 1])
+    return tuple(tuple(run) for run in runs)
 
 
 @functools.cache

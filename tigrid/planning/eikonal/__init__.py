@@ -16,7 +16,6 @@ is imported and initialised on first use, not when this module is imported.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -214,16 +213,11 @@ def _packs(prepared):
 def _solve_prepared(name: str, problem, exact_shape: bool = False):
     """:func:`solve` of a validated problem: (T, iterations, the shape solved on)."""
     shape = problem.shape
-    if not exact_shape and padded_shape(shape) != shape:
-        padded = np.zeros(padded_shape(shape))
-        padded[:shape[0], :shape[1]] = problem.speed
-        problem = dataclasses.replace(problem, speed=padded)
-    inst = _instance(name, problem.shape)
+    # On a padded grid the problem fills the low corner; the rest is forbidden.
+    solved = shape if exact_shape else padded_shape(shape)
+    inst = _instance(name, solved)
     iterations = inst.solve(problem)
-    T = inst.result()
-    if T.shape != shape:
-        T = T[:shape[0], :shape[1]].copy()
-    return T, iterations, problem.shape
+    return inst.result(np.empty(shape)), iterations, solved
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:

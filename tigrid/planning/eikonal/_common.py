@@ -219,7 +219,7 @@ class GridSolver:
         for i in range(self.n + 2):
             for j in range(self.m + 2):
                 hv = INF
-                if 1 <= i <= self.n and 1 <= j <= self.m:
+                if 1 <= i <= speed.shape[0] and 1 <= j <= speed.shape[1]:
                     f = speed[i - 1, j - 1]
                     if f > 0:
                         hv = 1.0 / f
@@ -244,17 +244,18 @@ class GridSolver:
     @ti.kernel
     def _store(self, out: ti.types.ndarray(dtype=ti.f64, ndim=2)):
         ti.loop_config(serialize=self.serial)
-        for i in range(self.n):
-            for j in range(self.m):
+        for i in range(out.shape[0]):
+            for j in range(out.shape[1]):
                 out[i, j] = self.T[i + 1, j + 1]
 
     def load(self, problem: Problem) -> None:
-        """Shared initialisation: slowness, T = inf, then the seeds."""
+        """Shared initialisation: slowness, T = inf, then the seeds. A speed array
+        smaller than the grid fills its low corner; the rest is forbidden."""
         self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t)
 
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
         """Shared finalisation: arrival times, inf where the front never arrived (into
-        ``out``, float64 C-contiguous of the grid's shape, when given)."""
+        ``out``, float64 C-contiguous, when given: the grid's low corner of its shape)."""
         if out is None:
             out = np.empty(self.shape, dtype=np.float64)
         self._store(out)
