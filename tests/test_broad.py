@@ -127,6 +127,20 @@ def test_check_object_is_the_same_with_and_without_the_broad_phase(me, others):
     assert fast[1] == brute[1]
 
 
+@settings(max_examples=60, deadline=None, suppress_health_check=_SLOW_OK)
+@given(motions("me"), st.lists(motions("other"), min_size=1, max_size=6))
+def test_a_check_up_to_the_first_collision_finds_the_first_one(me, others):
+    spec, samples = _spec(me), _samples(me)
+    full = check_object(spec, samples, me, others, STEP)
+    quick = check_object(spec, samples, me, others, STEP, first_collision=True)
+    collisions = [[v for v in found if v.kind == "collision"] for found in (full[0], quick[0])]
+    event(f"collisions={len(collisions[0])}")
+    if not collisions[0]:
+        assert quick == full
+    else:
+        assert collisions[1] == collisions[0][:1]
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=_SLOW_OK)
 @given(routes(), st.lists(motions("obstacle"), min_size=1, max_size=5))
 def test_stg_is_the_same_with_and_without_the_broad_phase(path, obstacles):

@@ -352,6 +352,21 @@ def test_return_info_and_solver_enum():
     assert info["seconds"] > 0 and T.dtype == np.float64 and T.shape == SQUARE
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_grids_sharing_a_padded_shape_give_their_own_solve_in_any_order(solver):
+    # 150 x 250 up to 190 x 256 all pad to 192 x 256: each solve there must be the one on
+    # a grid of exactly its shape, whatever larger or smaller grid came before it.
+    shapes = [(190, 256), (150, 250), (190, 200), (151, 256), (190, 256), (150, 250)]
+    for k, shape in enumerate(shapes):
+        speed, source = random_map(shape, 40 + k, varying=True)
+        T, info = solve(speed, source, solver=solver, return_info=True)
+        assert info["solved_shape"] == (192, 256)
+        exact, exact_info = solve(speed, source, solver=solver, exact_shape=True,
+                                  return_info=True)
+        np.testing.assert_array_equal(T, exact)
+        assert info["iterations"] == exact_info["iterations"]
+
+
 # -- several fronts at once -------------------------------------------------------------
 
 

@@ -423,7 +423,8 @@ def _obstacle_entry(spec: ObjectSpec, entry: ObjectPlan, motion: Motion) -> list
 
 def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
                  others: list[Motion], step: float, *, infeasible: bool = False,
-                 broad_phase: bool = True) -> tuple[list[Violation], float]:
+                 broad_phase: bool = True,
+                 first_collision: bool = False) -> tuple[list[Violation], float]:
     """One controllable object's violations (samples, then collisions) and min clearance.
 
     ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid;
@@ -431,9 +432,12 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
     motion of an object the plan calls infeasible (collisions say so).
     ``broad_phase=False`` checks every pair over its whole overlap (the reference the
     broad phase is tested against; both give the same violations and clearance).
+    ``first_collision``: stop at the first pair that is not safe (see
+    :func:`encounters`); the clearance is then not the minimum.
     """
     found = check_samples(obj, samples, step)
-    hits, clearance = encounters(motion, others, step, broad_phase=broad_phase)
+    hits, clearance = encounters(motion, others, step, broad_phase=broad_phase,
+                                 first_collision=first_collision)
     for other, hit in zip(others, hits, strict=True):
         if not hit.safe:
             x, y = motion.position(np.array(hit.t))
@@ -446,20 +450,25 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
 
 
 def encounters(motion: Motion, others: list[Motion], step: float, *,
-               broad_phase: bool = True) -> tuple[list[Encounter], float]:
+               broad_phase: bool = True,
+               first_collision: bool = False) -> tuple[list[Encounter], float]:
     """:func:`encounter` of ``motion`` with each of ``others`` (an exact clearance only
     where it matters, see :func:`_encounters`) and the smallest clearance, exactly.
 
     ``broad_phase=False`` works out every pair over its whole overlap (the same result).
+    ``first_collision`` (with the broad phase): once a pair is found not safe, the rest
+    are left unchecked (reported safe) and that pair's clearance is returned, for a
+    planner that only needs to know whether a motion collides. Without a collision the
+    result is the full one.
     """
     if broad_phase:
-        return _encounters(motion, others, step)
+        return _encounters(motion, others, step, first_collision)
     hits = [encounter(motion, other, step) for other in others]
     return hits, float(min((hit.clearance for hit in hits), default=np.inf))
 
 
-def _encounters(motion: Motion, others: list[Motion],
-                step: float) -> tuple[list[Encounter], float]:
+def _encounters(motion: Motion, others: list[Motion], step: float,
+                first_collision: bool = False) -> tuple[list[Encounter], float]:
     """:func:`encounter` with every other motion, through the broad phase.
 
     Each pair is checked inside its :func:`broad.window` only; outside it the distance
@@ -485,6 +494,9 @@ def _encounters(motion: Motion, others: list[Motion],
         bounds[k] = min(hit.clearance, win.outside)
         if hit.clearance < win.outside or not hit.safe:
             hits[k] = hit
+        if first_collision and not hit.safe:
+            unchecked = Encounter(np.inf, np.nan, True)
+            return [h or unchecked for h in hits], float(hit.clearance)
     clearance = min((hit.clearance for hit in hits if hit is not None), default=np.inf)
     for k in np.argsort(bounds, kind="stable"):
         if bounds[k] >= clearance:

@@ -436,7 +436,9 @@ class _ObjectPlanner:
         :func:`_plan_together`) and returns the plan and its legs."""
         nominal = constant(self.obj.start_time, 0.0, self.obj.speed, self.path.length,
                            self.settings.control_cycle)
-        nominal_check = self._check(nominal) if self._keeps_nominal() else None
+        # Whether the nominal motion may stay: the check stops at its first collision.
+        nominal_check = (self._check(nominal, first_collision=True) if self._keeps_nominal()
+                         else None)
         if nominal_check and nominal_check.problem is None:
             return self._result(Status.UNCHANGED, None, nominal_check, [])
         reason = None
@@ -464,7 +466,7 @@ class _ObjectPlanner:
             if checked.problem is None:
                 return self._result(Status.PLANNED, None, checked, legs)
             reason = reason or checked.problem
-        return self._result(Status.INFEASIBLE, reason, nominal_check or self._check(nominal), [])
+        return self._result(Status.INFEASIBLE, reason, self._check(nominal), [])
 
     # -- one attempt -------------------------------------------------------------------------
 
@@ -641,13 +643,16 @@ class _ObjectPlanner:
         return all(abs(self.obj.start_time + s / self.obj.speed - arrive) < NOMINAL_TIME
                    for s, arrive in ends)
 
-    def _check(self, profile: Profile) -> _Checked:
-        """Sample ``profile`` and check it against the limits and every obstacle."""
+    def _check(self, profile: Profile, first_collision: bool = False) -> _Checked:
+        """Sample ``profile`` and check it against the limits and every obstacle (up to
+        the first collision with ``first_collision``: the clearance is the minimum only
+        when there is none)."""
         clock = time.perf_counter()
         sampled = samples(profile, self.path, self.obj.start_time, self.settings.sample_dt)
         mine = object_motion(self.obj, sampled, self.settings.after_goal)
         found, clearance = check_object(self.obj, sampled, mine, self.checked,
-                                        self.settings.sample_dt, broad_phase=self.broad_phase)
+                                        self.settings.sample_dt, broad_phase=self.broad_phase,
+                                        first_collision=first_collision)
         problem = None
         if found and found[0].kind != "collision":
             problem = f"limit check failed: {found[0]}"

@@ -201,6 +201,11 @@ class GridSolver:
         self.n, self.m = n, m
         self.T = ti.field(ti.f64, shape=(n + 2, m + 2))
         self.h = ti.field(ti.f64, shape=(n + 2, m + 2))
+        # Outside the halo around the low corner of this shape, T and h are inf (the
+        # fields start at 0: the first load writes every cell). A load rewrites that
+        # corner and the problem's own, so a problem smaller than the padded grid costs
+        # its own cells, not the grid's.
+        self._extent = (n, m)
         # Taichi 1.7 gives each CPU thread a chunk of >= 512 iterations: a shorter loop
         # runs on one thread anyway, and serialised it skips the thread-pool wake-up.
         self.serial = n + 2 < 1024
@@ -214,10 +219,12 @@ class GridSolver:
         si: ti.types.ndarray(dtype=ti.i32, ndim=1),
         sj: ti.types.ndarray(dtype=ti.i32, ndim=1),
         st: ti.types.ndarray(dtype=ti.f64, ndim=1),
+        rows: ti.i32,
+        cols: ti.i32,
     ):
         ti.loop_config(serialize=self.serial)
-        for i in range(self.n + 2):
-            for j in range(self.m + 2):
+        for i in range(rows):
+            for j in range(cols):
                 hv = INF
                 if 1 <= i <= speed.shape[0] and 1 <= j <= speed.shape[1]:
                     f = speed[i - 1, j - 1]
@@ -251,7 +258,10 @@ class GridSolver:
     def load(self, problem: Problem) -> None:
         """Shared initialisation: slowness, T = inf, then the seeds. A speed array
         smaller than the grid fills its low corner; the rest is forbidden."""
-        self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t)
+        n, m = problem.shape
+        rows, cols = max(n, self._extent[0]) + 2, max(m, self._extent[1]) + 2
+        self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t, rows, cols)
+        self._extent = (n, m)
 
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
         """Shared finalisation: arrival times, inf where the front never arrived (into
