@@ -22,6 +22,7 @@ from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route
 from tigrid.model.plan import Samples
 from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario, parse_scenario
 from tigrid.planning.planner import plan
+from tigrid.planning import stg as stg_module
 from tigrid.planning.stg import build_stg
 from tigrid.study.families import fleet
 
@@ -149,6 +150,29 @@ def test_stg_is_the_same_with_and_without_the_broad_phase(path, obstacles):
     brute = build_stg(path, 2.0, 5.0, 0.0, 10.0, obstacles, broad_phase=False, **kwargs)
     assert np.array_equal(fast.forbidden, brute.forbidden)
     assert np.array_equal(fast.owner, brute.owner)
+
+
+@st.composite
+def lanes(draw, name):
+    """Constant speed along one straight line, the obstacles the STG takes in a batch."""
+    motion = draw(motions(name))
+    return NominalMotion(Route(motion.path.start, motion.path.segments[:1]), motion.radius,
+                         name, draw(st.floats(2, 12)), motion.t_start, motion.after_goal)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=_SLOW_OK)
+@given(routes(), st.lists(st.one_of(lanes("lane"), motions("other")), min_size=1, max_size=6),
+       st.booleans())
+def test_stg_of_straight_obstacles_in_a_batch_is_the_one_of_each_alone(path, obstacles,
+                                                                         broad_phase):
+    kwargs = {"t0": 0.0, "horizon": 30.0, "ds": 1.0, "broad_phase": broad_phase}
+    batch = build_stg(path, 2.0, 5.0, 0.0, 10.0, obstacles, **kwargs)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(stg_module, "is_straight_nominal", lambda motion: False)
+        alone = build_stg(path, 2.0, 5.0, 0.0, 10.0, obstacles, **kwargs)
+    event(f"forbidden cells: {int(batch.forbidden.sum()) > 0}")
+    assert np.array_equal(batch.forbidden, alone.forbidden)
+    assert np.array_equal(batch.owner, alone.owner)
 
 
 def test_parallel_lanes_are_dropped_by_their_boxes():

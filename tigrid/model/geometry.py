@@ -271,6 +271,25 @@ def speed_bound(v: np.ndarray, a: np.ndarray, j: np.ndarray, h: np.ndarray) -> f
     return float(np.max(np.abs(np.concatenate([v, ends, inner]))))
 
 
+def is_straight_nominal(motion: Motion) -> bool:
+    """Constant speed along one straight line (what :func:`straight_positions` takes)."""
+    return isinstance(motion, NominalMotion) and motion.path._single_line
+
+
+def straight_positions(motions: list[NominalMotion], t: np.ndarray,
+                       which: np.ndarray) -> np.ndarray:
+    """Positions of :func:`is_straight_nominal` motions, shape ``(n, 2)``: sample ``k`` is
+    motion ``which[k]`` at time ``t[k]``, each the value its own :meth:`Motion.position`
+    gives, bit for bit."""
+    p0 = np.array([m.path._p0[0] for m in motions])[which]
+    direction = np.array([m.path._dir[0] for m in motions])[which]
+    t_start = np.array([m.t_start for m in motions])[which]
+    speed = np.array([m.speed for m in motions])[which]
+    length = np.array([m.path.length for m in motions])[which]
+    s = np.clip((t - t_start) * speed, 0.0, length)  # NominalMotion.s
+    return p0 + s[:, None] * direction  # (Route.position's clip to [0, L] keeps s as it is)
+
+
 def nominal_motion(obj: ObjectSpec, after_goal: AfterGoal = AfterGoal.VANISH) -> NominalMotion:
     """The constant-speed motion of a scenario object."""
     return NominalMotion(path_of(obj), obj.radius, obj.name, obj.speed, obj.start_time,

@@ -12,11 +12,16 @@ its segment touches is free.
 The recurrences run compiled: Taichi kernels on bit rows (64 cells per word, a step
 ``(c, d)`` a shift by ``d`` bits, waiting a Kogge-Stone fill within the runs of free
 bits). Forward and backward are serial, row after row, since each row depends on the rows
-before it; which steps are free runs rows in parallel. Measured per planning grid (the
+before it. Which steps are free runs rows in parallel, as an AND over each step's cells
+taken run by run (:func:`_spans`: at one s offset a step's cells are a run along t), from
+each row's runs of free cells worked out once; the corridor is gathered word by word in
+parallel, over only the words where used steps start. Measured per planning grid (the
 paper examples and a dense 16-robot fleet, medians): forward 1.3-2.3 ms and backward
-1.1-1.7 ms where the Python integer rows they replace took 7-13 ms, the corridor 4.6-5.5
-ms against 7-9.5 ms; compiling them (or loading them from Taichi's offline cache) takes
-~0.4 s once per process, counted in the planner's ``warmup_s``.
+1.1-1.7 ms where the Python integer rows they replace took 7-13 ms; on paper_example2's
+401 x 802 grids which steps are free 2.3-3 ms and the corridor 2.5-3 ms, where cell by
+cell and row after row they took 4 and 5 ms (same process, one after the other).
+Compiling the kernels (or loading them from Taichi's offline cache) takes ~0.4 s once per
+process, counted in the planner's ``warmup_s``.
 """
 
 import functools

@@ -20,7 +20,15 @@ import numpy as np
 from tigrid import runtime
 from tigrid.check.broad import box_gap, box_gaps, box_times
 from tigrid.errors import PlanningError
-from tigrid.model.geometry import Motion, Route, desired_arrival, nominal_motion, path_of
+from tigrid.model.geometry import (
+    Motion,
+    Route,
+    desired_arrival,
+    is_straight_nominal,
+    nominal_motion,
+    path_of,
+    straight_positions,
+)
 from tigrid.model.scenario import AfterGoal, ObjectSpec, Regions, Scenario
 from tigrid.model.settings import ObjectGrid, Settings
 from tigrid.tolerances import COUNT, PARALLEL, ROUTE_RTOL
@@ -149,17 +157,22 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
     p_i = path.position(s)
     box_i = np.concatenate([p_i.min(axis=0), p_i.max(axis=0)])
     entries: list[_Entry] = []
+    straight: list[tuple[int, float, float, float]] = []  # done all at once, below
     for j, obs in enumerate(obstacles):
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
-        # part of the path forbids nothing, and one forbids nothing while it is that far.
-        if broad_phase and box_gap(obs.path.box, box_i) >= threshold:
-            continue
-        present = _present_in_span(obs, t, dt)
-        if broad_phase:  # only the columns in which j can be within the grown box
+        # part of the path forbids nothing, and one forbids nothing while it is that far
+        # (outside its times in the grown box).
+        t_lo, t_hi = -math.inf, math.inf
+        if broad_phase:
+            if box_gap(obs.path.box, box_i) >= threshold:
+                continue
             t_lo, t_hi = box_times(obs, np.concatenate([box_i[:2] - threshold,
                                                         box_i[2:] + threshold]))
-            present &= (t >= t_lo - dt) & (t <= t_hi + dt)
+        if is_straight_nominal(obs):
+            straight.append((j, threshold, t_lo, t_hi))
+            continue
+        present = _present_in_span(obs, t, dt) & (t >= t_lo - dt) & (t <= t_hi + dt)
         cols = np.flatnonzero(present)
         if cols.size == 0:
             continue
@@ -177,7 +190,71 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
         rows = np.flatnonzero(np.all((p_i >= lo) & (p_i <= hi), axis=1))
         if rows.size:
             entries.append(_Entry(j, threshold, int(rows[0]), int(rows[-1]), cols, p_j))
+    # The same tests for the straight constant-speed obstacles, a block of them at a time
+    # as arrays: their Python per obstacle cost more than the kernel.
+    block = max(1, _STRAIGHT_CELLS // p_i.shape[0])
+    for k in range(0, len(straight), block):
+        entries += _straight_entries(straight[k:k + block], obstacles, p_i, box_i, t, dt,
+                                     broad_phase)
+    entries.sort(key=lambda entry: entry.index)  # the kernel gives a tie to the first
     return _nearest(p_i, t.size, entries)
+
+
+# Obstacles x rows per block of :func:`_straight_entries` (the size of its row test).
+_STRAIGHT_CELLS = 1 << 18
+
+
+def _straight_entries(straight: list[tuple[int, float, float, float]],
+                      obstacles: Sequence[Motion], p_i: np.ndarray, box_i: np.ndarray,
+                      t: np.ndarray, dt: float, broad_phase: bool) -> list[_Entry]:
+    """:func:`_exact_regions`' entries of straight constant-speed obstacles
+    ``(index, threshold, t_lo, t_hi)``: its per-obstacle tests on arrays, with the same
+    values.
+
+    Each test of a column's time there holds on a run of columns (``t`` increases), so an
+    obstacle's columns are the run where all hold, found by ``searchsorted``; the
+    positions and box tests of every obstacle's run are taken in one pass.
+    """
+    index = [j for j, _, _, _ in straight]
+    threshold, t_lo, t_hi = (np.array([row[k] for row in straight]) for k in (1, 2, 3))
+    motions = [obstacles[j] for j in index]
+    t_start = np.array([m.t_start for m in motions])
+    t_end = np.array([m.t_end for m in motions])
+    vanish = np.array([m.after_goal is AfterGoal.VANISH for m in motions])
+    # _present_in_span, and the times in the grown box: the columns first..last
+    first = np.maximum(np.searchsorted(t + 0.5 * dt, t_start, side="left"),
+                       np.searchsorted(t, t_lo - dt, side="left"))
+    last = np.minimum(np.where(vanish, np.searchsorted(t - 0.5 * dt, t_end, side="right"),
+                               t.size),
+                      np.searchsorted(t, t_hi + dt, side="right")) - 1
+    count = np.maximum(last - first + 1, 0)
+    keep = np.flatnonzero(count)
+    if keep.size == 0:
+        return []
+    count, first = count[keep], first[keep]
+    starts = np.concatenate([[0], np.cumsum(count)[:-1]])
+    owner = np.repeat(np.arange(keep.size), count)  # the obstacle (of keep) of each column
+    cols = first[owner] + np.arange(owner.size) - starts[owner]
+    lanes = [motions[k] for k in keep]
+    p_j = straight_positions(lanes, np.clip(t[cols], t_start[keep][owner], t_end[keep][owner]),
+                             owner)
+    thr = threshold[keep]
+    near = np.ones(cols.size, dtype=bool)
+    if broad_phase:
+        near = np.all((p_j >= (box_i[:2] - thr[:, None])[owner])
+                      & (p_j <= (box_i[2:] + thr[:, None])[owner]), axis=1)
+    lo = np.minimum.reduceat(np.where(near[:, None], p_j, np.inf), starts) - thr[:, None]
+    hi = np.maximum.reduceat(np.where(near[:, None], p_j, -np.inf), starts) + thr[:, None]
+    inside = np.all((p_i >= lo[:, None]) & (p_i <= hi[:, None]), axis=2)
+    entries = []
+    for k in np.flatnonzero(inside.any(axis=1)):
+        run = slice(starts[k], starts[k] + count[k])
+        mine = near[run]
+        if mine.any():
+            rows = np.flatnonzero(inside[k])
+            entries.append(_Entry(index[keep[k]], float(thr[k]), int(rows[0]), int(rows[-1]),
+                                  cols[run][mine], p_j[run][mine]))
+    return entries
 
 
 class _Entry(NamedTuple):
