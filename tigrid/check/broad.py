@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.model.geometry import Motion, NominalMotion
-from tigrid.model.scenario import AfterGoal, Line
+from tigrid.model.geometry import Motion, is_straight_nominal, straight_positions
+from tigrid.model.scenario import AfterGoal
 from tigrid.tolerances import BOX_RTOL, SLOPE
 
 # Coarse grid: the pairs move apart by at most (R_i + R_j + margin) between two samples.
@@ -141,8 +141,7 @@ def box_times(motion: Motion, box: np.ndarray) -> tuple[float, float]:
     Exact for constant speed along one straight line (the segment clipped to the box,
     widened by a rounding margin); ``(-inf, inf)`` for any other motion.
     """
-    if not (isinstance(motion, NominalMotion) and len(motion.path.segments) == 1
-            and isinstance(motion.path.segments[0], Line)):
+    if not is_straight_nominal(motion):
         return -math.inf, math.inf
     start, end, length = np.asarray(motion.path.start), np.asarray(motion.path.end), \
         motion.path.length
@@ -181,19 +180,12 @@ def _positions(motions: Sequence[Motion], t: np.ndarray) -> np.ndarray:
     Constant speed along one straight line is evaluated for all such motions at once.
     """
     out = np.empty((len(motions), t.size, 2))
-    straight = [k for k, m in enumerate(motions)
-                if isinstance(m, NominalMotion) and len(m.path.segments) == 1
-                and isinstance(m.path.segments[0], Line)]
+    straight = [k for k, m in enumerate(motions) if is_straight_nominal(m)]
     if straight:
-        ms = [motions[k] for k in straight]
-        start = np.array([m.path.start for m in ms])
-        end = np.array([m.path.end for m in ms])
-        length = np.array([m.path.length for m in ms])
-        speed = np.array([m.speed for m in ms])
-        t_start = np.array([m.t_start for m in ms])
-        s = np.clip((t[None, :] - t_start[:, None]) * speed[:, None], 0.0, length[:, None])
-        direction = (end - start) / length[:, None]
-        out[straight] = start[:, None, :] + s[..., None] * direction[:, None, :]
+        which = np.repeat(np.arange(len(straight)), t.size)
+        out[straight] = straight_positions([motions[k] for k in straight],
+                                           np.tile(t, len(straight)),
+                                           which).reshape(len(straight), t.size, 2)
     for k in sorted(set(range(len(motions))) - set(straight)):
         out[k] = motions[k].position(t)
     return out
