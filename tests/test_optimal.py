@@ -7,6 +7,8 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tigrid.check.verify import check_samples, verify_plan
 from tigrid.errors import ScenarioError
@@ -336,3 +338,46 @@ def test_a_motion_that_stops_never_goes_backwards_between_samples(a_max, until):
     v = profile.v[:-1] + profile.a * tau + 0.5 * profile.jerk * tau**2
     assert v.min() >= -LIMIT_RTOL * 30.0
     assert profile.arrival > until
+
+
+def _objective_by_sums(h, ws, wa, wj, v_nominal):
+    """The QP's (P, q) as the sum of its terms in scipy: speed and acceleration diagonals,
+    the jerk term as 2 w_j D'D (D's rows (a_{k+1} - a_k) / sqrt(h_k)), the pull on s."""
+    import scipy.sparse as sp
+
+    from tigrid.tolerances import QP_REGULARISATION
+
+    n, m = h.size, h.size + 1
+    w = np.zeros(m)
+    w[:-1] += h / 2
+    w[1:] += h / 2
+    D = sp.csr_matrix((np.concatenate([1 / np.sqrt(h), -1 / np.sqrt(h)]),
+                       (np.tile(np.arange(n), 2),
+                        np.concatenate([2 * m + np.arange(1, m), 2 * m + np.arange(n)]))),
+                      shape=(n, 3 * m))
+    P = sp.diags(np.concatenate([np.full(m, QP_REGULARISATION), 2 * ws * w, 2 * wa * w]))
+    P = P + 2 * wj * (D.T @ D)
+    q = np.concatenate([np.zeros(m), -2 * ws * w * v_nominal, np.zeros(m)])
+    return sp.csc_matrix(sp.triu(P)), q
+
+
+@settings(max_examples=300, deadline=None)
+@given(h=st.lists(st.floats(0.01, 0.5), min_size=1, max_size=30),
+       weights=st.tuples(*[st.one_of(st.just(0.0), st.floats(0.01, 10.0))] * 3),
+       v_nominal=st.floats(0.0, 30.0))
+def test_the_objective_built_in_csc_is_the_sum_of_its_terms(h, weights, v_nominal):
+    from types import SimpleNamespace
+
+    from tigrid.planning.optimal import _Problem
+
+    h = np.array(h)
+    ws, wa, wj = weights
+    problem = SimpleNamespace(n=h.size, h=h, qp=SimpleNamespace(
+        v_nominal=v_nominal, weights=Weights(speed=ws, accel=wa, jerk=wj)))
+    P, q = _Problem._objective(problem)
+    ref_P, ref_q = _objective_by_sums(h, ws, wa, wj, v_nominal)
+    ref_P.sort_indices()
+    assert P.has_sorted_indices and P.shape == ref_P.shape
+    # The same entries to the bit: the plans do not move.
+    assert np.array_equal(P.indptr, ref_P.indptr) and np.array_equal(P.indices, ref_P.indices)
+    assert np.array_equal(P.data, ref_P.data) and np.array_equal(q, ref_q)

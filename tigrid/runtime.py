@@ -5,20 +5,30 @@ Taichi is initialised lazily, once per process, the first time a kernel is neede
 (the CLI's ``--arch`` / ``--threads``), the environment (``TIGRID_ARCH``,
 ``TIGRID_THREADS``) and the defaults (``cpu``, all cores available to the process).
 Kernels are compiled in float64 and the offline cache is on, so a second process
-reuses the first one's compiled kernels.
+reuses the first one's compiled kernels. On glibc the same call asks the allocator to keep
+freed memory (:func:`keep_freed_memory`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import io
 import os
+import platform
 
 # Taichi prints a banner on import and on ti.init; tigrid's stdout carries JSON and tables.
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
 ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 _CPU_BACKENDS = {"x64": "cpu", "arm64": "cpu"}
+
+# glibc's mallopt parameters, and the values set (the largest mmap threshold glibc takes on
+# 64-bit hosts).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD = 32 * 2**20
+_TRIM_THRESHOLD = 256 * 2**20
+_MALLOC_ENV = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TOP_PAD_")
 
 _requested: dict = {"arch": None, "threads": None}
 _active: dict | None = None  # the settings ti.init ran with; None before init
@@ -90,12 +100,37 @@ def _resolve() -> dict:
     return {"arch": arch, "threads": threads}
 
 
+def keep_freed_memory() -> bool:
+    """Ask glibc to keep freed memory in the process; True when it was asked.
+
+    Planning allocates and frees numpy arrays of a few MB at every step (an STG's masks
+    and speeds, a front's fields). By default glibc maps each one afresh and unmaps it on
+    free, or trims it off the heap, so every array is page-faulted in again: a tenth of
+    paper_example2's plan time on the development machine. With mmap threshold 32 MB
+    and trim threshold 256 MB the freed pages are reused instead. Nothing is done when
+    the environment sets any of :data:`_MALLOC_ENV` (the user's choice stands), or
+    off glibc.
+    """
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    if any(os.environ.get(name) for name in _MALLOC_ENV):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    return bool(libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+                and libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
+
+
 def ensure_init() -> None:
-    """Initialise Taichi once per process (idempotent)."""
+    """Initialise Taichi once per process (idempotent), after
+    :func:`keep_freed_memory`."""
     global _active
     if _active is not None:
         return
     wanted = _resolve()
+    keep_freed_memory()
     import taichi as ti
 
     with contextlib.redirect_stdout(io.StringIO()):

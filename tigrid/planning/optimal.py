@@ -783,23 +783,40 @@ class _Problem:
         return ~self.watched & ((v > high + slack) | (v < below))
 
     def _objective(self) -> tuple[sp.csc_matrix, np.ndarray]:
+        """``(P, q)``: P's upper triangle, built in CSC directly (scipy's sum of the
+        speed, acceleration and jerk terms gives the same entries, at a few times the
+        cost on a problem this size)."""
         qp, n, m, h = self.qp, self.n, self.n + 1, self.h
         w = np.zeros(m)
         w[:-1] += h / 2
         w[1:] += h / 2
         ws, wa, wj = qp.weights.speed, qp.weights.accel, qp.weights.jerk
-        diag = np.concatenate([np.zeros(m), 2 * ws * w, 2 * wa * w])
-        # weight_jerk h_k ((a_{k+1} - a_k) / h_k)^2 = (weight_jerk / h_k) (a_{k+1} - a_k)^2
-        D = sp.csr_matrix((np.concatenate([1 / np.sqrt(h), -1 / np.sqrt(h)]),
-                           (np.tile(np.arange(n), 2),
-                            np.concatenate([2 * m + np.arange(1, m), 2 * m + np.arange(n)]))),
-                          shape=(n, 3 * m))
-        P = sp.diags(diag) + 2 * wj * (D.T @ D)
-        q = np.concatenate([np.zeros(m), -2 * ws * w * qp.v_nominal, np.zeros(m)])
+        # weight_jerk h_k ((a_{k+1} - a_k) / h_k)^2 = (weight_jerk / h_k) (a_{k+1} - a_k)^2:
+        # D'D with D's rows (a_{k+1} - a_k) / sqrt(h_k) adds c_k = 1/h_k to a_k's and
+        # a_{k+1}'s diagonal and -c_k between them.
+        c = 1 / np.sqrt(h)
+        c = c * c
+        jerk = np.zeros(m)
+        jerk[:-1] = c
+        jerk[1:] += c
         # A tiny pull on s keeps P positive definite in every direction (s is fixed by the
         # dynamics anyway); it does not change the optimum measurably.
-        P = P + sp.diags(np.concatenate([np.full(m, QP_REGULARISATION), np.zeros(2 * m)]))
-        return sp.csc_matrix(sp.triu(P)), q
+        diagonal = np.concatenate([np.full(m, QP_REGULARISATION), 2 * ws * w,
+                                   2 * wa * w + 2 * wj * jerk])
+        # Column 2m + k + 1 holds the term between a_k and a_{k+1} above its diagonal.
+        counts = np.ones(3 * m, dtype=np.int64)
+        counts[2 * m + 1:] = 2
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        data = np.empty(indptr[-1])
+        rows = np.empty(indptr[-1], dtype=np.int64)
+        data[indptr[:-1] + counts - 1] = diagonal
+        rows[indptr[:-1] + counts - 1] = np.arange(3 * m)
+        data[indptr[2 * m + 1:-1]] = 2 * wj * -c
+        rows[indptr[2 * m + 1:-1]] = 2 * m + np.arange(n)
+        P = sp.csc_matrix((data, rows, indptr), shape=(3 * m, 3 * m))
+        P.eliminate_zeros()  # zero weights leave no entries
+        q = np.concatenate([np.zeros(m), -2 * ws * w * qp.v_nominal, np.zeros(m)])
+        return P, q
 
     # -- results -------------------------------------------------------------------------
 

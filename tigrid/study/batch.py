@@ -355,9 +355,18 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             # 100 times a second whatever CPU share the worker gets. Dask's
             # MALLOC_TRIM_THRESHOLD_=65536 makes glibc return every freed array to the
             # system, which slows planning (numpy temporaries) by a quarter: left out.
+            # The engine's own clocks tick slower: on two cores every CPU second the
+            # scheduler, nannies and workers spend on them is taken from planning (the
+            # event-loop watchdog's 20 ms tick alone costs 4% of a core in the batch
+            # process and 3% in each worker; the batch's task phase ran 8-10% faster).
+            # Work stealing has nothing to move when every worker holds one task.
             stack.enter_context(dask.config.set(
                 {"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                  "distributed.scheduler.worker-saturation": 1.0,
+                 "distributed.scheduler.work-stealing": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "2s",
+                 "distributed.worker.memory.monitor-interval": "500ms",
                  "distributed.worker.profile.enabled": False,
                  "distributed.nanny.pre-spawn-environ": {
                      key: value for key, value in
