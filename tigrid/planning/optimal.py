@@ -794,8 +794,8 @@ class _Problem:
         # weight_jerk h_k ((a_{k+1} - a_k) / h_k)^2 = (weight_jerk / h_k) (a_{k+1} - a_k)^2:
         # D'D with D's rows (a_{k+1} - a_k) / sqrt(h_k) adds c_k = 1/h_k to a_k's and
         # a_{k+1}'s diagonal and -c_k between them.
-        c = 1 / np.sqrt(h)
-        c = c * c
+        root = 1 / np.sqrt(h)
+        c = root * root  # 1/h_k as D'D forms it, to the bit
         jerk = np.zeros(m)
         jerk[:-1] = c
         jerk[1:] += c
