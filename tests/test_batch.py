@@ -240,11 +240,16 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
-    # 35 tasks: far from done when two have finished. Its own session: Ctrl-C at a
-    # terminal reaches the whole process group, workers included; so does this.
+    # 40 tasks: far from done when two have finished. Its own session: Ctrl-C at a
+    # terminal reaches the whole process group, workers included; so does this. SIGINT
+    # as at a terminal: a test run started in the background of a shell ignores it, and
+    # its children inherit that.
+    args = ["batch", str(SCENARIOS), "--param", "a_max=3,4,5,6,7", "--workers", "2",
+            "-o", str(out)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tigrid", "batch", str(SCENARIOS), "--param",
-         "a_max=3,4,5,6,7", "--workers", "2", "-o", str(out)], env=env,
+        [sys.executable, "-c", "import signal, sys; from tigrid.cli import main; "
+         "signal.signal(signal.SIGINT, signal.default_int_handler); "
+         f"sys.exit(main({args!r}))"], env=env,
         start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / batch.JOURNAL
     deadline = time.monotonic() + 120

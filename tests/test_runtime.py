@@ -45,36 +45,47 @@ def test_init_is_once_and_settings_cannot_change_after():
     assert runtime.settings() == active
 
 
-_FAULTS = """
-import resource, sys
+_MAPPED = """
+import ctypes
 import numpy as np
 from tigrid import runtime
+
+class Info(ctypes.Structure):  # glibc's struct mallinfo2
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]
+
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Info
 asked = runtime.keep_freed_memory()
-faults = []
-for _ in range(6):
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    a = np.ones(2**20)  # 8 MB, freed at once
+for _ in range(3):
+    a = np.ones(2**20)  # 8 MB
+    mapped = libc.mallinfo2().hblkhd  # bytes in blocks of their own mapping
     del a
-    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
-print(asked, min(faults[2:]))
+kept = libc.mallinfo2().fordblks  # free bytes kept in the heap
+print(asked, mapped, kept)
 """
 
 
-def _faults_of_a_reused_array(env: dict) -> tuple[bool, int]:
+def _allocator(env: dict) -> tuple[bool, int, int]:
+    """In a fresh process: whether tigrid asked glibc, the bytes mapped on their own while
+    an 8 MB array lives (its third allocation), and the free bytes kept after its free."""
     import os
     import subprocess
     import sys
 
     environ = {k: v for k, v in os.environ.items() if k not in runtime._MALLOC_ENV}
-    out = subprocess.run([sys.executable, "-c", _FAULTS], env={**environ, **env},
+    out = subprocess.run([sys.executable, "-c", _MAPPED], env={**environ, **env},
                          capture_output=True, text=True, check=True).stdout.split()
-    return out[0] == "True", int(out[1])
+    return out[0] == "True", int(out[1]), int(out[2])
 
 
 @pytest.mark.skipif(not runtime.keep_freed_memory(), reason="glibc's mallopt only")
 def test_freed_memory_is_reused_unless_the_environment_says_otherwise():
-    asked, faults = _faults_of_a_reused_array({})
-    assert asked and faults < 32  # the array's pages come back without faults
-    asked, faults = _faults_of_a_reused_array({"MALLOC_TRIM_THRESHOLD_": "65536"})
-    # Dask's setting: every array is faulted in again (~500 faults for 8 MB here).
-    assert not asked and faults >= 256
+    asked, mapped, kept = _allocator({})
+    # The array comes from the heap and its memory stays there after the free.
+    assert asked and mapped < 4 * 2**20 and kept >= 8 * 2**20
+    # Dask's setting: every array of more than 128 KB gets a mapping of its own, which the
+    # free hands back (so the next one is page-faulted in again).
+    asked, mapped, kept = _allocator({"MALLOC_TRIM_THRESHOLD_": "65536"})
+    assert not asked and mapped >= 8 * 2**20 and kept < 4 * 2**20
