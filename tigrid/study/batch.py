@@ -506,7 +506,6 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     done = {tid: r for tid, r in journal.read().items() if r.get("ok")}
     todo = [t for t in tasks if t.id not in done]
     bar = Progress(len(tasks), len(tasks) - len(todo), progress)
-    by_key = {}
     clock = time.perf_counter()
     ran = failed = 0
     interrupted = False
@@ -514,11 +513,11 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
 
     futures = []
     try:
-        for task in todo:
-            future = client.submit(run_task, task, timeout, keep_plans, plan,
-                                   key=f"tigrid-plan-{task.id}", pure=False)
-            by_key[future.key] = task
-            futures.append(future)
+        # One graph for every task (one message to the scheduler, not one per task).
+        futures = client.map(run_task, todo, timeout=timeout, keep_plan=keep_plans,
+                             plan=plan, key=[f"tigrid-plan-{task.id}" for task in todo],
+                             pure=False) if todo else []
+        by_key = {future.key: task for future, task in zip(futures, todo, strict=True)}
         for future in as_completed(futures):
             task = by_key[future.key]
             record = _record(future, task)
