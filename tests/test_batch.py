@@ -267,6 +267,20 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     assert f"{len(finished)} task(s) run" in stdout
 
 
+def test_a_task_plans_without_pandas():
+    """A worker imports what a task needs: planning never imports pandas (0.4-0.8 s of
+    every worker's start here); only the result tables do."""
+    code = ("import sys; from tigrid.study import batch; "
+            f"[task] = batch.expand([{str(SCENARIOS / 'shallow_crossing.toml')!r}], []); "
+            "record = batch.run_task(task); "
+            "print(record['ok'], 'pandas' in sys.modules)")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["True", "False"]
+
+
 def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
     # Last in the module: it restarts one worker and kills three.
     names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]

@@ -21,8 +21,8 @@ from tigrid.check.verify import check_object, encounter
 from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route
 from tigrid.model.plan import Samples
 from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario, parse_scenario
-from tigrid.planning.planner import plan
 from tigrid.planning import stg as stg_module
+from tigrid.planning.planner import plan
 from tigrid.planning.stg import build_stg
 from tigrid.study.families import fleet
 

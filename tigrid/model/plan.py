@@ -16,15 +16,17 @@ import math
 import os
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-import pandas as pd
 
 from tigrid.errors import PlanFileError
 from tigrid.files import read_text, write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
 from tigrid.units import LENGTHS, Units
+
+if TYPE_CHECKING:  # pandas is imported where a table is made: planning needs none
+    import pandas as pd
 
 # The plan file's settings that describe the runtime, not the planning (tigrid.runtime).
 RUNTIME_KEYS = ("arch", "backend", "threads", "requested_arch")
@@ -239,6 +241,8 @@ class Plan:
     def samples_table(self) -> pd.DataFrame:
         """One row per sample per object: ``object`` and the samples' columns (a column a
         plan file lacks, such as ``heading``, is left out)."""
+        import pandas as pd
+
         keys = [key for key in Samples.KEYS
                 if all(getattr(obj.samples, key, None) is not None for obj in self.objects)]
         frames = [pd.DataFrame({"object": obj.name,

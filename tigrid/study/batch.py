@@ -33,11 +33,10 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 from urllib.parse import urlparse
 
 import numpy as np
-import pandas as pd
 
 from tigrid._version import __version__
 from tigrid.errors import ScenarioError
@@ -45,6 +44,9 @@ from tigrid.files import check_output_dir, write_atomic
 from tigrid.model import overrides
 from tigrid.model.plan import Plan, Status
 from tigrid.model.scenario import Scenario, parse_scenario, read_toml
+
+if TYPE_CHECKING:  # pandas is imported where a table is made: planning needs none
+    import pandas as pd
 
 # One row per (task, controllable object), in this order (documented in the README).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
@@ -577,6 +579,8 @@ def run_sequential(tasks: Sequence[Task], plan: Callable[[Scenario], Plan] | Non
 
 def results_table(records: Sequence[dict]) -> pd.DataFrame:
     """One row per (task, controllable object), columns :data:`RESULT_COLUMNS`."""
+    import pandas as pd
+
     rows = []
     for record in records:
         for row in record["rows"]:
@@ -598,6 +602,8 @@ def summarize(results: pd.DataFrame) -> pd.DataFrame:
     ``success_rate``: the share of objects planned or unchanged; ``delay_*`` and
     ``clearance_*``: quantiles over those objects; ``failed``: objects of failed tasks.
     """
+    import pandas as pd
+
     out = []
     for params, group in results.groupby("params", sort=False, dropna=False):
         ok = group[group["status"].isin([Status.PLANNED.value, Status.UNCHANGED.value])]
