@@ -245,16 +245,21 @@ def _straight_entries(straight: list[tuple[int, float, float, float]],
                       & (p_j <= (box_i[2:] + thr[:, None])[owner]), axis=1)
     lo = np.minimum.reduceat(np.where(near[:, None], p_j, np.inf), starts) - thr[:, None]
     hi = np.maximum.reduceat(np.where(near[:, None], p_j, -np.inf), starts) + thr[:, None]
-    inside = np.all((p_i >= lo[:, None]) & (p_i <= hi[:, None]), axis=2)
-    entries = []
-    for k in np.flatnonzero(inside.any(axis=1)):
-        run = slice(starts[k], starts[k] + count[k])
-        mine = near[run]
-        if mine.any():
-            rows = np.flatnonzero(inside[k])
-            entries.append(_Entry(index[keep[k]], float(thr[k]), int(rows[0]), int(rows[-1]),
-                                  cols[run][mine], p_j[run][mine]))
-    return entries
+    x, y = p_i[:, 0], p_i[:, 1]
+    inside = (x >= lo[:, :1]) & (x <= hi[:, :1]) & (y >= lo[:, 1:]) & (y <= hi[:, 1:])
+    # The obstacles with a row in their box and a column near the dominant object, in
+    # order; each one's near columns and positions.
+    kept = inside.any(axis=1) & np.logical_or.reduceat(near, starts)
+    take = near & kept[owner]
+    ks = np.flatnonzero(kept)
+    if ks.size == 0:
+        return []
+    bounds = np.cumsum(np.add.reduceat(take.astype(np.intp), starts)[ks])[:-1]
+    first_row = inside.argmax(axis=1)
+    last_row = inside.shape[1] - 1 - inside[:, ::-1].argmax(axis=1)
+    return [_Entry(index[keep[k]], float(thr[k]), int(first_row[k]), int(last_row[k]), c, p)
+            for k, c, p in zip(ks, np.split(cols[take], bounds), np.split(p_j[take], bounds),
+                               strict=True)]
 
 
 class _Entry(NamedTuple):
