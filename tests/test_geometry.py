@@ -54,6 +54,20 @@ def test_heading_is_the_derivative_of_position():
                                atol=1e-5)
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_heading_of_lines_is_the_general_formula_to_the_bit(seed):
+    """Lines-only routes take each segment's wrapped heading: the same numbers as the
+    general formula (plan files do not change)."""
+    rng = np.random.default_rng(seed)
+    ends = [tuple(p) for p in rng.uniform(-50, 50, size=(int(rng.integers(1, 5)), 2))]
+    path = Route(tuple(rng.uniform(-50, 50, 2)), [Line(end) for end in ends])
+    s = np.concatenate([rng.uniform(-5, path.length + 5, 500), path.segment_ends, [0.0]])
+    idx, _ = path._locate(s)
+    line = np.arctan2(path._dir[idx, 1], path._dir[idx, 0])
+    expected = np.arctan2(np.sin(line), np.cos(line))
+    assert np.array_equal(path.heading(s), expected)
+
+
 def test_composite_chain_is_continuous():
     segs = [Line((100.0, 0.0)), Arc((100.0, 50.0), 90.0), Line((150.0, 150.0)),
             Arc((100.0, 150.0), -45.0)]

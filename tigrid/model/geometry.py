@@ -68,6 +68,9 @@ class Route:
         self.box = np.concatenate([corners.min(axis=0), corners.max(axis=0)])
         self._lines_only = not np.any(self._turn)
         self._single_line = self._lines_only and n == 1
+        # Each line's heading, wrapped as heading() wraps every angle.
+        line = np.arctan2(self._dir[:, 1], self._dir[:, 0])
+        self._line_heading = np.arctan2(np.sin(line), np.cos(line))
         # A path of lines only is the polyline through these points.
         self.vertices = np.vstack([self._p0, self.end]) if self._lines_only else None
         self.segment_ends = np.cumsum(lengths)
@@ -100,6 +103,8 @@ class Route:
     def heading(self, s: ArrayLike) -> np.ndarray:
         """Direction of travel at arc length s, radians, shape ``s.shape``."""
         idx, u = self._locate(s)
+        if self._lines_only:  # what the general case gives, taken per segment
+            return self._line_heading[idx]
         line = np.arctan2(self._dir[idx, 1], self._dir[idx, 0])
         turn = self._turn[idx]
         arc = self._angle0[idx] + turn * (u / self._radius[idx] + np.pi / 2)
