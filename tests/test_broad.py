@@ -18,7 +18,7 @@ from untimed import untimed
 from tigrid.check import broad
 from tigrid.check.conflicts import pair_conflicts
 from tigrid.check.verify import check_object, encounter
-from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route
+from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route, is_straight_nominal
 from tigrid.model.plan import Samples
 from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario, parse_scenario
 from tigrid.planning import stg as stg_module
@@ -206,6 +206,19 @@ def test_a_motion_is_in_a_box_only_within_its_box_times(motion, x, y, w, h):
     p = motion.position(t)
     inside = np.all((p >= box[:2]) & (p <= box[2:]), axis=1)
     assert np.all((t[inside] >= t_lo) & (t[inside] <= t_hi))
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(motions("m"), st.floats(0, 100), st.floats(0, 100),
+                          st.floats(0, 50), st.floats(0, 50)), min_size=1, max_size=8))
+def test_box_times_of_many_straight_motions_are_each_ones(rows):
+    rows = [row for row in rows if is_straight_nominal(row[0])]
+    if not rows:
+        return
+    boxes = np.array([[x, y, x + w, y + h] for _, x, y, w, h in rows])
+    t_lo, t_hi = broad.straight_box_times([row[0] for row in rows], boxes)
+    alone = [broad.box_times(row[0], box) for row, box in zip(rows, boxes, strict=True)]
+    assert np.array_equal(np.column_stack([t_lo, t_hi]), np.array(alone))
 
 
 def test_a_jump_over_an_obstacle_keeps_the_pair():

@@ -139,29 +139,46 @@ def box_times(motion: Motion, box: np.ndarray) -> tuple[float, float]:
     """A time interval outside which ``motion`` is never in ``box`` (may be infinite).
 
     Exact for constant speed along one straight line (the segment clipped to the box,
-    widened by a rounding margin); ``(-inf, inf)`` for any other motion.
+    widened by a rounding margin; :func:`straight_box_times`); ``(-inf, inf)`` for any
+    other motion.
     """
     if not is_straight_nominal(motion):
         return -math.inf, math.inf
-    start, end, length = np.asarray(motion.path.start), np.asarray(motion.path.end), \
-        motion.path.length
-    slack = BOX_RTOL * (1.0 + float(np.abs(box).max()) + length)
-    lo, hi = box[:2] - slack, box[2:] + slack
-    u0, u1 = 0.0, length
+    t_lo, t_hi = straight_box_times([motion], np.asarray(box, dtype=float)[None])
+    return float(t_lo[0]), float(t_hi[0])
+
+
+def straight_box_times(motions: Sequence[Motion], boxes: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`box_times` of :func:`is_straight_nominal` motions, motion ``k`` in box
+    ``boxes[k]`` (shape (n, 4)), for all at once.
+
+    The segment from the start to the end is clipped to the box, grown by a rounding
+    margin, axis by axis (an axis along which the segment is flat only says whether it
+    is in the box at all); the clipped arc lengths are then times at the motion's speed.
+    """
+    start = np.array([m.path.start for m in motions], dtype=float).reshape(-1, 2)
+    end = np.array([m.path.end for m in motions], dtype=float).reshape(-1, 2)
+    length = np.array([m.path.length for m in motions], dtype=float)
+    slack = BOX_RTOL * (1.0 + np.abs(boxes).max(axis=1) + length)
+    lo, hi = boxes[:, :2] - slack[:, None], boxes[:, 2:] + slack[:, None]
+    u0, u1 = np.zeros(length.size), length.copy()
+    never = np.zeros(length.size, dtype=bool)
     for axis in (0, 1):
-        d = (end[axis] - start[axis]) / length
-        if abs(d) < SLOPE:
-            if not lo[axis] <= start[axis] <= hi[axis]:
-                return math.inf, -math.inf
-            continue
-        ua, ub = sorted(((lo[axis] - start[axis]) / d, (hi[axis] - start[axis]) / d))
-        u0, u1 = max(u0, ua - slack), min(u1, ub + slack)
-    if u0 > u1:
-        return math.inf, -math.inf
+        d = (end[:, axis] - start[:, axis]) / length
+        flat = np.abs(d) < SLOPE
+        never |= flat & ~((lo[:, axis] <= start[:, axis]) & (start[:, axis] <= hi[:, axis]))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a, b = (lo[:, axis] - start[:, axis]) / d, (hi[:, axis] - start[:, axis]) / d
+        u0 = np.where(flat, u0, np.maximum(u0, np.minimum(a, b) - slack))
+        u1 = np.where(flat, u1, np.minimum(u1, np.maximum(a, b) + slack))
+    never |= u0 > u1
+    t_start = np.array([m.t_start for m in motions], dtype=float)
+    speed = np.array([m.speed for m in motions], dtype=float)
     # Before it starts and after it arrives the motion rests at an end of the segment.
-    t_lo = -math.inf if u0 <= 0.0 else motion.t_start + u0 / motion.speed
-    t_hi = math.inf if u1 >= length else motion.t_start + u1 / motion.speed
-    return t_lo, t_hi
+    t_lo = np.where(u0 <= 0.0, -np.inf, t_start + u0 / speed)
+    t_hi = np.where(u1 >= length, np.inf, t_start + u1 / speed)
+    return np.where(never, np.inf, t_lo), np.where(never, -np.inf, t_hi)
 
 
 def _common_times(a: Motion, others: Sequence[Motion]) -> np.ndarray:

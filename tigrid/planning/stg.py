@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from tigrid import runtime
-from tigrid.check.broad import box_gap, box_gaps, box_times
+from tigrid.check.broad import box_gap, box_gaps, box_times, straight_box_times
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import (
     Motion,
@@ -157,21 +157,21 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
     p_i = path.position(s)
     box_i = np.concatenate([p_i.min(axis=0), p_i.max(axis=0)])
     entries: list[_Entry] = []
-    straight: list[tuple[int, float, float, float]] = []  # done all at once, below
+    straight: list[tuple[int, float]] = []  # done all at once, below
     for j, obs in enumerate(obstacles):
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
         # part of the path forbids nothing, and one forbids nothing while it is that far
         # (outside its times in the grown box).
+        if broad_phase and box_gap(obs.path.box, box_i) >= threshold:
+            continue
+        if is_straight_nominal(obs):
+            straight.append((j, threshold))
+            continue
         t_lo, t_hi = -math.inf, math.inf
         if broad_phase:
-            if box_gap(obs.path.box, box_i) >= threshold:
-                continue
             t_lo, t_hi = box_times(obs, np.concatenate([box_i[:2] - threshold,
                                                         box_i[2:] + threshold]))
-        if is_straight_nominal(obs):
-            straight.append((j, threshold, t_lo, t_hi))
-            continue
         present = _present_in_span(obs, t, dt) & (t >= t_lo - dt) & (t <= t_hi + dt)
         cols = np.flatnonzero(present)
         if cols.size == 0:
@@ -204,20 +204,23 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
 _STRAIGHT_CELLS = 1 << 18
 
 
-def _straight_entries(straight: list[tuple[int, float, float, float]],
+def _straight_entries(straight: list[tuple[int, float]],
                       obstacles: Sequence[Motion], p_i: np.ndarray, box_i: np.ndarray,
                       t: np.ndarray, dt: float, broad_phase: bool) -> list[_Entry]:
     """:func:`_exact_regions`' entries of straight constant-speed obstacles
-    ``(index, threshold, t_lo, t_hi)``: its per-obstacle tests on arrays, with the same
-    values.
+    ``(index, threshold)``: its per-obstacle tests on arrays, with the same values.
 
     Each test of a column's time there holds on a run of columns (``t`` increases), so an
     obstacle's columns are the run where all hold, found by ``searchsorted``; the
     positions and box tests of every obstacle's run are taken in one pass.
     """
-    index = [j for j, _, _, _ in straight]
-    threshold, t_lo, t_hi = (np.array([row[k] for row in straight]) for k in (1, 2, 3))
+    index = [j for j, _ in straight]
+    threshold = np.array([row[1] for row in straight])
     motions = [obstacles[j] for j in index]
+    t_lo, t_hi = np.full(len(index), -np.inf), np.full(len(index), np.inf)
+    if broad_phase:  # the times in the grown box
+        t_lo, t_hi = straight_box_times(motions, np.concatenate(
+            [box_i[:2] - threshold[:, None], box_i[2:] + threshold[:, None]], axis=1))
     t_start = np.array([m.t_start for m in motions])
     t_end = np.array([m.t_end for m in motions])
     vanish = np.array([m.after_goal is AfterGoal.VANISH for m in motions])
