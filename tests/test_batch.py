@@ -14,6 +14,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -265,6 +266,19 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     rows = pd.read_csv(out / "results.csv")
     assert set(rows["task"]) == set(finished)
     assert f"{len(finished)} task(s) run" in stdout
+
+
+def test_a_dropped_ctrl_c_still_stops_the_batch():
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's own handler here (a background run ignores it)")
+    stop = threading.Event()
+    with batch._ctrl_c_kept(stop):
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass  # as a finalizer drops it
+    assert stop.is_set()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_a_task_plans_without_pandas():

@@ -404,6 +404,31 @@ def _sigint_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def _ctrl_c_kept(stop: threading.Event) -> Iterator[None]:
+    """Ctrl-C also sets ``stop``, besides raising KeyboardInterrupt as usual.
+
+    A KeyboardInterrupt that lands while the main thread runs a finalizer (the garbage
+    collector calls them wherever it runs) is printed as ignored and dropped; the batch
+    loop then still sees ``stop``. Only in the main thread, and only over Python's own
+    handler (an ignored SIGINT stays ignored).
+    """
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+
+    def handler(signum, frame):
+        stop.set()
+        signal.default_int_handler(signum, frame)
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _has_dashboard() -> bool:
     try:
         import bokeh  # noqa: F401  (the dashboard needs it; Dask does not)
@@ -514,29 +539,33 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     from distributed import as_completed
 
     futures = []
-    try:
-        # One graph for every task (one message to the scheduler, not one per task).
-        futures = client.map(run_task, todo, timeout=timeout, keep_plan=keep_plans,
-                             plan=plan, key=[f"tigrid-plan-{task.id}" for task in todo],
-                             pure=False) if todo else []
-        by_key = {future.key: task for future, task in zip(futures, todo, strict=True)}
-        for future in as_completed(futures):
-            task = by_key[future.key]
-            record = _record(future, task)
-            future.release()
-            if record.pop("restart", False):
-                _restart(client, record["worker"])
-            if keep_plans and record.get("plan"):
-                write_atomic(out / "plans" / f"{task.id}.json", record["plan"])
-            journal.append(record)
-            ran += 1
-            failed += not record["ok"]
-            bar.update(ok=record["ok"])
-    except KeyboardInterrupt:
-        interrupted = True
-        client.cancel([f for f in futures if not f.done()])
-    finally:
-        bar.close()
+    stop = threading.Event()
+    with _ctrl_c_kept(stop):
+        try:
+            # One graph for every task (one message to the scheduler, not one per task).
+            futures = client.map(run_task, todo, timeout=timeout, keep_plan=keep_plans,
+                                 plan=plan, key=[f"tigrid-plan-{task.id}" for task in todo],
+                                 pure=False) if todo else []
+            by_key = {future.key: task for future, task in zip(futures, todo, strict=True)}
+            for future in as_completed(futures):
+                task = by_key[future.key]
+                record = _record(future, task)
+                future.release()
+                if record.pop("restart", False):
+                    _restart(client, record["worker"])
+                if keep_plans and record.get("plan"):
+                    write_atomic(out / "plans" / f"{task.id}.json", record["plan"])
+                journal.append(record)
+                ran += 1
+                failed += not record["ok"]
+                bar.update(ok=record["ok"])
+                if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
+                    raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            interrupted = True
+            client.cancel([f for f in futures if not f.done()])
+        finally:
+            bar.close()
     tasks_s = time.perf_counter() - clock
     paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=tasks_s)
     return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed,
