@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from tigrid import runtime
-from tigrid.check.broad import box_gap, box_gaps, box_times, straight_box_times
+from tigrid.check.broad import box_gap, box_gaps, straight_box_times
 from tigrid.errors import PlanningError
 from tigrid.model.geometry import (
     Motion,
@@ -162,17 +162,14 @@ def _exact_regions(path: Route, radius: float, s: np.ndarray, t: np.ndarray, ds:
         threshold = radius + obs.radius + 0.5 * ds + 0.5 * obs.v_bound * dt
         # Broad phase: an obstacle whose route stays further than the threshold from this
         # part of the path forbids nothing, and one forbids nothing while it is that far
-        # (outside its times in the grown box).
+        # (outside its times in the grown box: bounded for straight constant-speed
+        # motions only, by broad.straight_box_times in _straight_entries).
         if broad_phase and box_gap(obs.path.box, box_i) >= threshold:
             continue
         if is_straight_nominal(obs):
             straight.append((j, threshold))
             continue
-        t_lo, t_hi = -math.inf, math.inf
-        if broad_phase:
-            t_lo, t_hi = box_times(obs, np.concatenate([box_i[:2] - threshold,
-                                                        box_i[2:] + threshold]))
-        present = _present_in_span(obs, t, dt) & (t >= t_lo - dt) & (t <= t_hi + dt)
+        present = _present_in_span(obs, t, dt)
         cols = np.flatnonzero(present)
         if cols.size == 0:
             continue
