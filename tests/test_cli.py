@@ -130,6 +130,15 @@ def test_runtime_errors_say_it_once(option, value, tmp_path, capsys, scenarios_d
     assert not any(a == b for a, b in zip(words, words[1:], strict=False)), err
 
 
+def test_the_cli_starts_without_pandas():
+    """pandas (about half a second) is imported by the commands that print or write a
+    table, not by every start of the CLI."""
+    done = subprocess.run([sys.executable, "-c", "import sys, tigrid.cli; "
+                           "print('pandas' in sys.modules)"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False"]
+
+
 def test_missing_backend_is_one_warning_and_the_plan_says_what_ran(tmp_path, scenarios_dir):
     out = tmp_path / "p.json"
     done = subprocess.run([sys.executable, "-m", "tigrid", "plan",

@@ -15,8 +15,7 @@ import os
 import re
 import sys
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from tigrid._version import __version__
 from tigrid.check.conflicts import Conflict, nominal_conflicts
@@ -26,11 +25,13 @@ from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
 from tigrid.model.settings import ProfileKind
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 EXIT_VIOLATION = 1
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
-EXIT_INTERRUPTED = 130
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -238,6 +239,8 @@ def _cmd_bench_quality(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_plan(args: argparse.Namespace) -> int:
+    import pandas as pd
+
     from tigrid.study import bench_plan, harness
 
     _configure_runtime(args.arch, args.threads)
@@ -449,6 +452,8 @@ def _warn_fallback() -> None:
 
 def plan_table(result) -> pd.DataFrame:
     """One row per object: status, arrivals, delay, max |a|, speed deviation, clearance."""
+    import pandas as pd
+
     units = result.units
     rows = []
     for obj in result.objects:
@@ -538,6 +543,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
+    import pandas as pd
+
     from tigrid.model.overrides import Param
     from tigrid.study import batch
 
@@ -581,6 +588,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_scale(args: argparse.Namespace) -> int:
+    import pandas as pd
+
     from tigrid.study.scaling import run_study
 
     try:
@@ -706,6 +715,8 @@ def _conflict_dict(c: Conflict) -> dict:
 
 
 def _object_table(objects: list[dict], units) -> pd.DataFrame:
+    import pandas as pd
+
     length, time = units.length, units.time
     return pd.DataFrame({
         "name": [row["name"] for row in objects],
@@ -723,6 +734,8 @@ def _object_table(objects: list[dict], units) -> pd.DataFrame:
 
 
 def _conflict_table(conflicts: list[Conflict], units) -> pd.DataFrame:
+    import pandas as pd
+
     length = units.length
 
     def xy(p):
