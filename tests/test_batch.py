@@ -14,6 +14,7 @@ import re
 import signal
 import subprocess
 import sys
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -293,6 +294,37 @@ def test_a_task_plans_without_pandas():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()
     assert out == ["True", "False"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork start: Linux only")
+def test_first_workers_are_forks_until_taichi_runs_here():
+    """The local cluster's first workers fork this process (they hold its modules)
+    unless Taichi or a planner thread runs here; then they start Dask's way."""
+    code = textwrap.dedent(f"""
+        import sys
+        from tigrid.study import batch, families
+        from tigrid import runtime
+        before = batch._first_start_method()
+        with batch.open_cluster(workers=1) as client:
+            forked = client.submit(lambda: "tigrid.study.families" in sys.modules).result()
+            [task] = batch.expand([{str(SCENARIOS / "shallow_crossing.toml")!r}], [])
+            there = client.submit(batch.run_task, task, pure=False).result()
+        here = batch.run_task(task)
+        same = [r["arrival"] for r in there["rows"]] == [r["arrival"] for r in here["rows"]]
+        print(before, forked, same, batch._first_start_method())
+        """)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["fork", "True", "True", "spawn"]
+    # A method named in Dask's own configuration is kept.
+    env["DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD"] = "spawn"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["spawn", "False", "True", "spawn"]
 
 
 def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):

@@ -28,6 +28,7 @@ import math
 import os
 import shlex
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -377,7 +378,8 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             env = {"TIGRID_THREADS": str(threads)} if threads else {}
             # Worker processes started while SIGINT is ignored keep ignoring it (the
             # plugin does the same for restarted ones): Ctrl-C is the batch's to handle.
-            with _sigint_ignored():
+            with _sigint_ignored(), dask.config.set(
+                    {"distributed.worker.multiprocessing-method": _first_start_method()}):
                 cluster = stack.enter_context(LocalCluster(
                     n_workers=n, threads_per_worker=1, processes=True,
                     dashboard_address=":0" if _has_dashboard() else None,
@@ -390,6 +392,30 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None,
             per_host[host] = per_host.get(host, 0) + 1
         client.register_plugin(_worker_plugin_class()(per_host, local=not scheduler))
         yield client
+
+
+def _first_start_method() -> str:
+    """How the local cluster's first worker processes start: ``fork`` on Linux while
+    this process has neither Taichi running nor a planner thread, unless Dask's own
+    configuration (a YAML file or ``DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD``)
+    names a method; otherwise that method (Dask's default: ``spawn``).
+
+    A forked worker begins with this process's modules imported: the cluster starts in
+    0.15-0.2 s here instead of 1.1 s (two spawned interpreters importing Dask), and
+    stops in 0.05 s instead of 0.35-0.5 s. Only the first start forks, while the batch's
+    main thread waits for it; a worker the nanny restarts later (after a timeout or a
+    crash) starts Dask's way, in a fresh interpreter.
+    """
+    import dask
+
+    from tigrid import runtime
+
+    key = "distributed.worker.multiprocessing-method"
+    if (sys.platform.startswith("linux") and not runtime.initialized()
+            and _PLANNER_THREAD is None
+            and dask.config.get(key, None, config=dask.config.collect()) is None):
+        return "fork"
+    return dask.config.get(key)
 
 
 @contextlib.contextmanager
@@ -539,6 +565,7 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     from distributed import as_completed
 
     futures = []
+    preload = None
     stop = threading.Event()
     with _ctrl_c_kept(stop):
         try:
@@ -547,6 +574,10 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
                                  plan=plan, key=[f"tigrid-plan-{task.id}" for task in todo],
                                  pure=False) if todo else []
             by_key = {future.key: task for future, task in zip(futures, todo, strict=True)}
+            if todo:
+                preload = threading.Thread(target=_import_writer, name="tigrid-preload",
+                                           daemon=True)
+                preload.start()
             for future in as_completed(futures):
                 task = by_key[future.key]
                 record = _record(future, task)
@@ -567,9 +598,21 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
         finally:
             bar.close()
     tasks_s = time.perf_counter() - clock
+    if preload is not None:
+        preload.join()
     paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=tasks_s)
     return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed,
                        time.perf_counter() - clock, tasks_s, interrupted, paths)
+
+
+def _import_writer() -> None:
+    """Import what :func:`write_outputs` needs (pandas, pyarrow, matplotlib, jinja2:
+    about 2 s here) while the workers plan, not after the last task. This process only
+    waits for results then; on two busy cores the imports take CPU from the workers, but
+    less than they would add after the last result (measured: see the README)."""
+    import pyarrow.parquet  # noqa: F401
+
+    import tigrid.report.batch  # noqa: F401
 
 
 def _record(future, task: Task) -> dict:
@@ -735,10 +778,13 @@ class Progress:
 
 def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLike,
                    threads: int | None = None) -> dict[str, float]:
-    """Time ``tasks`` three ways (a benchmark; nothing asserts on it).
+    """Time ``tasks`` three ways (a benchmark; nothing asserts on it). 1 and 2 run in
+    fresh processes, so each pays its own imports and Taichi start-up, and this one
+    never starts Taichi, as under ``tigrid batch`` (see :func:`_first_start_method`).
 
-    1. *One process*: one after the other in this process, then the same result files
-       as a batch writes (in ``out_dir/sequential``): what a user gets without an engine.
+    1. *One process*: one after the other in a fresh process, then the same result
+       files as a batch writes (in ``out_dir/sequential``): what a user gets without an
+       engine (timed from the moment that process has imported this module).
     2. *Plain processes* (the machine's ceiling): ``workers`` fresh processes without
        any engine, each planning its share of the tasks (every ``workers``-th one) and
        Taichi's start-up; no result files. Two busy processes on two cores do not run
@@ -761,17 +807,14 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         ``overhead_per_task_s``: worker time spent on anything but planning, per task,
         ``(workers * tasks_s - batch_planning_s) / tasks``.
     """
-    from tigrid import runtime
+    import multiprocessing
 
-    if threads:
-        runtime.configure(threads=threads)
     out = Path(out_dir)
-    clock = time.perf_counter()
-    records = run_sequential(tasks)
     (out / "sequential").mkdir(parents=True, exist_ok=True)
-    write_outputs(out / "sequential", tasks, {r["task"]: r for r in records})
-    sequential = time.perf_counter() - clock
-    planning = float(sum(r["task_s"] for r in records))
+    context = multiprocessing.get_context("spawn")  # fresh processes, as Dask starts them
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
+        sequential, planning = pool.submit(
+            _one_process, tasks, out / "sequential", threads).result()
     ceiling, ceiling_planning = _plain_processes(tasks, workers, threads or 1)
     journal = out / JOURNAL
     journal.unlink(missing_ok=True)  # every task runs
@@ -791,6 +834,19 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
             "planning_s": planning, "ceiling_planning_s": ceiling_planning,
             "batch_planning_s": batch_planning,
             "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks)}
+
+
+def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None) -> tuple[float, float]:
+    """In a fresh process: the tasks one after the other, then their result files; the
+    wall time of both and the sum of the task times."""
+    from tigrid import runtime
+
+    if threads:
+        runtime.configure(threads=threads)
+    clock = time.perf_counter()
+    records = run_sequential(tasks)
+    write_outputs(out_dir, tasks, {r["task"]: r for r in records})
+    return time.perf_counter() - clock, float(sum(r["task_s"] for r in records))
 
 
 def _plain_processes(tasks: Sequence[Task], workers: int, threads: int) -> tuple[float, float]:
