@@ -296,6 +296,20 @@ def test_a_task_plans_without_pandas():
     assert out == ["True", "False"]
 
 
+def test_the_result_writer_imports_no_planning():
+    """The batch process imports what its result files need while the workers plan:
+    pandas, pyarrow, matplotlib, jinja2, but not the planner and Taichi (about a second
+    of one core here, for a page that draws tables)."""
+    code = ("import sys; from tigrid.study import batch; batch._import_writer(); "
+            "print('pandas' in sys.modules, 'taichi' in sys.modules, "
+            "any(m.startswith('tigrid.planning') for m in sys.modules))")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["True", "False", "False"]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork start: Linux only")
 def test_first_workers_are_forks_until_taichi_runs_here():
     """The local cluster's first workers fork this process (they hold its modules)

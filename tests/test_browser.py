@@ -18,7 +18,7 @@ import pytest
 from htmlpage import parse_html
 
 import tigrid
-from tigrid.report import build_report
+from tigrid.report.scenario import build_report
 
 CHECKS = ("images", "svg", "slider moves objects", "slider moves STG markers", "not blank",
           "console")

@@ -13,7 +13,7 @@ import tigrid
 from tigrid import pipeline
 from tigrid.errors import PlanFileError
 from tigrid.planning.planner import STAGES
-from tigrid.report import build_report
+from tigrid.report.scenario import build_report
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ import tigrid
 from tigrid.check.conflicts import nominal_conflicts
 from tigrid.cli import main
 from tigrid.pipeline import compare_plans
-from tigrid.report import build_report
+from tigrid.report.scenario import build_report
 from tigrid.report.timeline import N_FRAMES
 
 PAPER = ("paper_example1.toml", "paper_example2.toml")

@@ -15,7 +15,8 @@ import pytest
 from htmlpage import parse_html, records
 
 import tigrid
-from tigrid.report import build_report, figures
+from tigrid.report import figures
+from tigrid.report.scenario import build_report
 
 SVG = "{http://www.w3.org/2000/svg}"
 NUMBER = re.compile(r"^−?\d+\.\d{2}$")

@@ -26,7 +26,7 @@ def __getattr__(name: str):
 
         return run
     if name == "report":
-        from tigrid.report import build_report
+        from tigrid.report.scenario import build_report
 
         return build_report
     raise AttributeError(f"module 'tigrid' has no attribute {name!r}")

@@ -489,7 +489,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from tigrid import pipeline
-    from tigrid.report import build_report
+    from tigrid.report.scenario import build_report
 
     scenario = _load(args)
     _configure_runtime(args.arch, args.threads)

@@ -13,6 +13,7 @@ import io
 import math
 import textwrap
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
@@ -23,10 +24,12 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
-from tigrid.model.plan import Samples
-from tigrid.pipeline import Closest
-from tigrid.planning.stg import STG
 from tigrid.units import Units
+
+if TYPE_CHECKING:
+    from tigrid.model.plan import Samples
+    from tigrid.pipeline import Closest
+    from tigrid.planning.stg import STG
 
 # A fixed salt and no date make the SVG text depend on the data alone.
 _RC = {"svg.hashsalt": "tigrid", "svg.fonttype": "path", "font.size": 9}

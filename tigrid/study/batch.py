@@ -607,7 +607,7 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
 
 def _import_writer() -> None:
     """Import what :func:`write_outputs` needs (pandas, pyarrow, matplotlib, jinja2:
-    about 2 s here) while the workers plan, not after the last task. This process only
+    about 1.2 s here) while the workers plan, not after the last task. This process only
     waits for results then; on two busy cores the imports take CPU from the workers, but
     less than they would add after the last result (measured: see the README)."""
     import pyarrow.parquet  # noqa: F401
