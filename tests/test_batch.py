@@ -50,6 +50,20 @@ def _copy(tmp_path: Path, name: str, source: str = "shallow_crossing.toml") -> s
     return str(path)
 
 
+def _child_env() -> dict[str, str]:
+    """This environment with the checkout first on PYTHONPATH, for child processes."""
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+
+
+def _python(code: str, env: dict[str, str] | None = None) -> list[str]:
+    """The words ``python -c code`` prints in a fresh process (which must succeed)."""
+    done = subprocess.run([sys.executable, "-c", code], env=env or _child_env(),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
 def test_sweep_rows_equal_sequential_tigrid_plan(client, tmp_path):
     files = [str(SCENARIOS / "shallow_crossing.toml"), str(SCENARIOS / "overtake.toml")]
     tasks = batch.expand(files, [Param.parse("a_max=3,8"), Param.parse("objective=on_time")])
@@ -184,8 +198,7 @@ def test_plan_param_equals_the_edited_file(tmp_path):
 
 def test_scheduler_started_outside(tmp_path):
     dask = Path(sys.executable).parent / "dask"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    env = _child_env()
     address_file = tmp_path / "scheduler.json"
     started = []
     try:
@@ -240,8 +253,7 @@ def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
 
 def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
+    env = _child_env()
     # 40 tasks: far from done when two have finished. Its own session: Ctrl-C at a
     # terminal reaches the whole process group, workers included; so does this. SIGINT
     # as at a terminal: a test run started in the background of a shell ignores it, and
@@ -289,11 +301,7 @@ def test_a_task_plans_without_pandas():
             f"[task] = batch.expand([{str(SCENARIOS / 'shallow_crossing.toml')!r}], []); "
             "record = batch.run_task(task); "
             "print(record['ok'], 'pandas' in sys.modules)")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, check=True).stdout.split()
-    assert out == ["True", "False"]
+    assert _python(code) == ["True", "False"]
 
 
 def test_the_result_writer_imports_no_planning():
@@ -303,11 +311,7 @@ def test_the_result_writer_imports_no_planning():
     code = ("import sys; from tigrid.study import batch; batch._import_writer(); "
             "print('pandas' in sys.modules, 'taichi' in sys.modules, "
             "any(m.startswith('tigrid.planning') for m in sys.modules))")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, check=True).stdout.split()
-    assert out == ["True", "False", "False"]
+    assert _python(code) == ["True", "False", "False"]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork start: Linux only")
@@ -316,8 +320,7 @@ def test_first_workers_are_forks_until_taichi_runs_here():
     unless Taichi or a planner thread runs here; then they start Dask's way."""
     code = textwrap.dedent(f"""
         import sys
-        from tigrid.study import batch, families
-        from tigrid import runtime
+        from tigrid.study import batch, families  # noqa: F401 (the fork's marker)
         before = batch._first_start_method()
         with batch.open_cluster(workers=1) as client:
             forked = client.submit(lambda: "tigrid.study.families" in sys.modules).result()
@@ -327,18 +330,10 @@ def test_first_workers_are_forks_until_taichi_runs_here():
         same = [r["arrival"] for r in there["rows"]] == [r["arrival"] for r in here["rows"]]
         print(before, forked, same, batch._first_start_method())
         """)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p))
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["fork", "True", "True", "spawn"]
+    assert _python(code) == ["fork", "True", "True", "spawn"]
     # A method named in Dask's own configuration is kept.
-    env["DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD"] = "spawn"
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["spawn", "False", "True", "spawn"]
+    env = dict(_child_env(), DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD="spawn")
+    assert _python(code, env) == ["spawn", "False", "True", "spawn"]
 
 
 def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
