@@ -402,9 +402,9 @@ def _first_start_method() -> str:
 
     A forked worker begins with this process's modules imported: the cluster starts in
     0.15-0.2 s here instead of 1.1 s (two spawned interpreters importing Dask), and
-    stops in 0.05 s instead of 0.35-0.5 s. Only the first start forks, while the batch's
-    main thread waits for it; a worker the nanny restarts later (after a timeout or a
-    crash) starts Dask's way, in a fresh interpreter.
+    stops in 0.05-0.09 s instead of 0.3-0.65 s. Only the first start forks, while the
+    batch's main thread waits for it; a worker the nanny restarts later (after a timeout
+    or a crash) starts Dask's way, in a fresh interpreter.
     """
     import dask
 
