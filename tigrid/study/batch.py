@@ -807,12 +807,9 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         ``overhead_per_task_s``: worker time spent on anything but planning, per task,
         ``(workers * tasks_s - batch_planning_s) / tasks``.
     """
-    import multiprocessing
-
     out = Path(out_dir)
     (out / "sequential").mkdir(parents=True, exist_ok=True)
-    context = multiprocessing.get_context("spawn")  # fresh processes, as Dask starts them
-    with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
+    with _fresh_processes(1) as pool:
         sequential, planning = pool.submit(
             _one_process, tasks, out / "sequential", threads).result()
     ceiling, ceiling_planning = _plain_processes(tasks, workers, threads or 1)
@@ -836,6 +833,14 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
             "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks)}
 
 
+def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """A pool of ``workers`` fresh interpreters (spawned, as Dask starts its workers)."""
+    import multiprocessing
+
+    return concurrent.futures.ProcessPoolExecutor(
+        workers, mp_context=multiprocessing.get_context("spawn"))
+
+
 def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None) -> tuple[float, float]:
     """In a fresh process: the tasks one after the other, then their result files; the
     wall time of both and the sum of the task times."""
@@ -852,12 +857,9 @@ def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None) -> t
 def _plain_processes(tasks: Sequence[Task], workers: int, threads: int) -> tuple[float, float]:
     """Wall time of ``workers`` fresh processes planning every ``workers``-th task each
     (Taichi's start-up included), and the sum of the task times."""
-    import multiprocessing
-
-    context = multiprocessing.get_context("spawn")  # fresh processes, as Dask starts them
     shares = [list(tasks[k::workers]) for k in range(workers)]
     clock = time.perf_counter()
-    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+    with _fresh_processes(workers) as pool:
         times = list(pool.map(_plan_share, shares, [threads] * workers))
     return time.perf_counter() - clock, float(sum(map(sum, times)))
 
