@@ -437,3 +437,36 @@ def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypa
     assert planner._plan_together([Fake(returns_then_raises), Fake(raises), Fake(front)],
                                   None, {}) == [(False, "a", "KeyError"), (None, "IndexError"),
                                                 "field of front"]
+
+
+def test_a_retry_whose_leg_problem_was_solved_before_reuses_its_profile(monkeypatch):
+    # In the dense 16-robot fleet robot4's first attempts fail the check; two of its
+    # retries (slow-down fronts) trace paths in the same free runs, so their corridors
+    # and QPs are those of earlier attempts. The profile found then is reused, and the
+    # plan is the one solving every attempt afresh gives.
+    from tigrid.planning import planner
+    from tigrid.study.bench_plan import fleet_scenario
+
+    scenario = fleet_scenario(16, "dense")
+    solved, asked = [], []
+    solve, optimal = planner._ObjectPlanner._solve_optimal, planner._ObjectPlanner._optimal
+
+    def counted_solve(self, *args):
+        solved.append(self.obj.name)
+        return solve(self, *args)
+
+    def counted_optimal(self, *args):
+        asked.append(self.obj.name)
+        return optimal(self, *args)
+
+    monkeypatch.setattr(planner._ObjectPlanner, "_solve_optimal", counted_solve)
+    monkeypatch.setattr(planner._ObjectPlanner, "_optimal", counted_optimal)
+    reused = untimed(plan(scenario).plan.to_dict())
+    assert len(asked) - len(solved) >= 2 and set(asked) == set(solved)
+    assert asked.count("robot4") > solved.count("robot4")
+
+    monkeypatch.setattr(planner._ObjectPlanner, "_profile_key", lambda self, *args: object())
+    solved.clear(), asked.clear()
+    afresh = untimed(plan(scenario).plan.to_dict())
+    assert len(asked) == len(solved)
+    assert afresh == reused

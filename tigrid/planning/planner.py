@@ -430,6 +430,9 @@ class _ObjectPlanner:
         self.legs = [(s_end, arrive) for s_end, arrive in self.path.subtasks
                      if s_end < self.path.length - SAME_POINT]
         self.legs.append((self.path.length, self.desired))
+        # The optimal profile (or the reason there is none) per leg problem already
+        # solved: see _optimal.
+        self._profiles: dict[tuple, Profile | str] = {}
 
     def run(self) -> _Planning:
         """Plan the object: a generator that yields each front it needs solved (see
@@ -508,7 +511,39 @@ class _ObjectPlanner:
         return join(profiles), legs
 
     def _optimal(self, leg: Leg, start: Start, s_end: float, desired: float) -> Profile:
-        """The piecewise-jerk QP profile of one leg inside its corridor."""
+        """The piecewise-jerk QP profile of one leg inside its corridor.
+
+        Attempts that differ where the profile cannot see it (another slow-down, another
+        goal cell whose traced path keeps to the same free runs) give a leg the same
+        corridor and so the same QPs: such a leg gets the profile, or the failure, found
+        the first time, without solving them again.
+        """
+        key = self._profile_key(leg, start, s_end, desired)
+        known = self._profiles.get(key)
+        if known is None:
+            try:
+                known = self._solve_optimal(leg, start, s_end, desired)
+            except _Blocked as blocked:
+                known = str(blocked)
+            self._profiles[key] = known
+        if isinstance(known, str):
+            raise _Blocked(known)
+        return known
+
+    def _profile_key(self, leg: Leg, start: Start, s_end: float, desired: float) -> tuple:
+        """What :meth:`_solve_optimal` depends on besides the planner's own data: the
+        start, the leg's end and desired arrival, the STG's grid (its cells are those of
+        the planner's obstacles there) and the corridor; the traced path only under
+        ``a_lat_max``, whose speed caps are first taken around it."""
+        c, g = leg.corridor, leg.grid
+        key = (start, s_end, desired, g.s0, g.s1, g.t0, g.ds, g.dt, g.n_s, g.n_t,
+               c.lo.tobytes(), c.hi.tobytes(), c.below.tobytes(), c.above.tobytes())
+        if self.limits.a_lat_max is not None:
+            key += (leg.speed_path.tobytes(),)
+        return key
+
+    def _solve_optimal(self, leg: Leg, start: Start, s_end: float, desired: float) -> Profile:
+        """The profile :meth:`_optimal` gives, solved."""
         obj, settings = self.obj, self.settings
         final = s_end >= self.path.length - SAME_POINT
         if s_end - start.s < 0.5 * start.v * settings.control_cycle:
