@@ -221,6 +221,40 @@ def test_box_times_of_many_straight_motions_are_each_ones(rows):
     assert np.array_equal(np.column_stack([t_lo, t_hi]), np.array(alone))
 
 
+@settings(max_examples=50, deadline=None, suppress_health_check=_SLOW_OK)
+@given(st.lists(motions("m"), min_size=1, max_size=6), st.floats(-5, 30), st.floats(0, 80))
+def test_tracks_of_many_motions_are_each_ones_position(many, t0, span):
+    # The coarse grid's positions: straight constant-speed motions all at once, the
+    # others one by one; each row bit for bit what the motion's own position gives.
+    t = np.linspace(t0, t0 + span, 97)
+    x, y = broad._tracks(many, t)
+    alone = np.array([m.position(t) for m in many])
+    assert np.array_equal(x, alone[..., 0]) and np.array_equal(y, alone[..., 1])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=_SLOW_OK)
+@given(motions("a"), motions("b"), st.floats(-5, 40))
+def test_a_pair_proven_above_a_floor_never_comes_below_it(a, b, floor):
+    # The exact minimum's pass skips a pair proven to stay above the smallest clearance
+    # found: the proof must hold against the pair's own encounter.
+    from tigrid.check.verify import _stays_above
+
+    if _stays_above(a, b, floor):
+        event("proven")
+        assert encounter(a, b, STEP).clearance > floor
+
+
+def test_a_far_pair_is_proven_above_its_distance_only():
+    # Two robots on parallel lanes 20 apart (radii 1 + 1): clearance 18 all along.
+    from tigrid.check.verify import _stays_above
+
+    lane = [NominalMotion(Route((0.0, y), [Line((100.0, y))]), 1.0, f"r{y:g}", 5.0, 0.0,
+                          AfterGoal.VANISH) for y in (0.0, 20.0)]
+    assert _stays_above(*lane, 17.9)
+    assert not _stays_above(*lane, 18.0)  # the proof keeps CONTACT in hand
+    assert not _stays_above(*lane, math.inf)
+
+
 def test_a_jump_over_an_obstacle_keeps_the_pair():
     # The samples jump from s = 10 to s = 30 at a knot, over an obstacle parked at s = 20:
     # every sampled distance is 10 or more, so only the jump in the bound keeps the pair

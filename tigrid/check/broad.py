@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.model.geometry import Motion, is_straight_nominal, straight_positions
+from tigrid.model.geometry import Motion, is_straight_nominal, straight_tracks
 from tigrid.model.scenario import AfterGoal
 from tigrid.tolerances import BOX_RTOL, SLOPE
 
@@ -110,8 +110,8 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     t = np.linspace(t0, t1, max(count, 2))
     step = t[1] - t[0]
     p_a = a.position(t)
-    p_b = _positions([others[k] for k in live], t)
-    d = np.hypot(p_b[..., 0] - p_a[:, 0], p_b[..., 1] - p_a[:, 1])
+    x_b, y_b = _tracks([others[k] for k in live], t)
+    d = np.hypot(x_b - p_a[:, 0], y_b - p_a[:, 1])
     # A motion whose samples jump (by rounding, or a bad plan file) can hide its jumps
     # between two grid times.
     jumps = a.jump + np.array([others[k].jump for k in live])
@@ -191,18 +191,17 @@ def _common_times(a: Motion, others: Sequence[Motion]) -> np.ndarray:
     return np.column_stack([np.maximum(start, a.t_start), hi])
 
 
-def _positions(motions: Sequence[Motion], t: np.ndarray) -> np.ndarray:
-    """Positions of every motion at times ``t``, shape (len(motions), t.size, 2).
+def _tracks(motions: Sequence[Motion], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``y`` of every motion at times ``t``, each of shape (len(motions), t.size).
 
     Constant speed along one straight line is evaluated for all such motions at once.
     """
-    out = np.empty((len(motions), t.size, 2))
     straight = [k for k, m in enumerate(motions) if is_straight_nominal(m)]
+    if len(straight) == len(motions):
+        return straight_tracks(list(motions), t)
+    x, y = np.empty((len(motions), t.size)), np.empty((len(motions), t.size))
     if straight:
-        which = np.repeat(np.arange(len(straight)), t.size)
-        out[straight] = straight_positions([motions[k] for k in straight],
-                                           np.tile(t, len(straight)),
-                                           which).reshape(len(straight), t.size, 2)
+        x[straight], y[straight] = straight_tracks([motions[k] for k in straight], t)
     for k in sorted(set(range(len(motions))) - set(straight)):
-        out[k] = motions[k].position(t)
-    return out
+        x[k], y[k] = motions[k].position(t).T
+    return x, y

@@ -37,6 +37,10 @@ _BISECTIONS = 60
 _MAX_POINTS = 4_000_000
 # The first grid of an encounter: at most this many samples (bisection does the rest).
 _MAX_INITIAL = 1_000_000
+# A pair's proof that it stays above the smallest clearance found (_stays_above): its first
+# grid, and the samples after which its encounter is worked out instead.
+_PROOF_INITIAL = 33
+_PROOF_POINTS = 2_000
 
 
 @dataclass(frozen=True)
@@ -501,11 +505,42 @@ def _encounters(motion: Motion, others: list[Motion], step: float,
     for k in np.argsort(bounds, kind="stable"):
         if bounds[k] >= clearance:
             break
-        if hits[k] is None:
+        if hits[k] is None and not _stays_above(motion, others[k], clearance):
             hits[k] = encounter(motion, others[k], step)
             clearance = min(clearance, hits[k].clearance)
     safe = Encounter(np.inf, np.nan, True)
     return [hit or safe for hit in hits], float(clearance)
+
+
+def _stays_above(a: Motion, b: Motion, floor: float) -> bool:
+    """Whether the clearance of ``a`` and ``b`` is proven above ``floor`` (+ ``CONTACT``)
+    over their whole overlap: a pair that cannot lower the smallest clearance found needs
+    no :func:`encounter` of its own (False: not shown within a small sample budget).
+
+    The Lipschitz bound of the coarse grid (see :mod:`tigrid.check.broad`), bisected
+    where it does not show it. Every sampled distance is an upper bound of the minimum,
+    so one below the floor ends the proof at once.
+    """
+    lo, hi = _overlap(a, b)
+    if not np.isfinite(floor) or not lo <= hi:
+        return not lo <= hi
+    target = floor + a.radius + b.radius + CONTACT
+    lipschitz, slack = a.v_bound + b.v_bound, a.jump + b.jump
+    t = np.linspace(lo, hi, _PROOF_INITIAL)
+    d = _distance(a, b, t)
+    while True:
+        if not d.min() >= target:  # also when a distance is NaN
+            return False
+        bound = 0.5 * (d[:-1] + d[1:] - lipschitz * np.diff(t)) - slack
+        open_ = np.flatnonzero(bound < target)
+        if open_.size == 0:
+            return True
+        if t.size + open_.size > _PROOF_POINTS:
+            return False
+        mid = 0.5 * (t[open_] + t[open_ + 1])
+        order = np.argsort(np.concatenate([t, mid]), kind="stable")
+        t = np.concatenate([t, mid])[order]
+        d = np.concatenate([d, _distance(a, b, mid)])[order]
 
 
 def _overlap(a: Motion, b: Motion) -> tuple[float, float]:

@@ -277,7 +277,8 @@ def speed_bound(v: np.ndarray, a: np.ndarray, j: np.ndarray, h: np.ndarray) -> f
 
 
 def is_straight_nominal(motion: Motion) -> bool:
-    """Constant speed along one straight line (what :func:`straight_positions` takes)."""
+    """Constant speed along one straight line (what :func:`straight_positions` and
+    :func:`straight_tracks` take)."""
     return isinstance(motion, NominalMotion) and motion.path._single_line
 
 
@@ -293,6 +294,20 @@ def straight_positions(motions: list[NominalMotion], t: np.ndarray,
     length = np.array([m.path.length for m in motions])[which]
     s = np.clip((t - t_start) * speed, 0.0, length)  # NominalMotion.s
     return p0 + s[:, None] * direction  # (Route.position's clip to [0, L] keeps s as it is)
+
+
+def straight_tracks(motions: list[NominalMotion], t: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``y`` of :func:`is_straight_nominal` motions at every one of the times
+    ``t``, each of shape ``(len(motions), t.size)``: row ``k`` is what motion ``k``'s own
+    :meth:`Motion.position` gives, bit for bit."""
+    p0 = np.array([m.path._p0[0] for m in motions]).reshape(-1, 2)
+    direction = np.array([m.path._dir[0] for m in motions]).reshape(-1, 2)
+    t_start = np.array([m.t_start for m in motions])[:, None]
+    speed = np.array([m.speed for m in motions])[:, None]
+    length = np.array([m.path.length for m in motions])[:, None]
+    s = np.clip((t[None, :] - t_start) * speed, 0.0, length)  # NominalMotion.s
+    return p0[:, :1] + s * direction[:, :1], p0[:, 1:] + s * direction[:, 1:]
 
 
 def nominal_motion(obj: ObjectSpec, after_goal: AfterGoal = AfterGoal.VANISH) -> NominalMotion:
