@@ -273,9 +273,9 @@ def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and "interrupted" in stderr
+    assert "Traceback" not in stderr and "interrupted" in stderr, stderr
     finished = batch.Journal(out).read()
-    assert 2 <= len(finished) < 35
+    assert 2 <= len(finished) < 35, (len(finished), stderr)
     rows = pd.read_csv(out / "results.csv")
     assert set(rows["task"]) == set(finished)
     assert f"{len(finished)} task(s) run" in stdout
@@ -292,6 +292,35 @@ def test_a_dropped_ctrl_c_still_stops_the_batch():
             pass  # as a finalizer drops it
     assert stop.is_set()
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_ctrl_c_dropped_in_a_finalizer_is_not_printed(monkeypatch):
+    # Python drops a KeyboardInterrupt raised in a finalizer and hands it to
+    # sys.unraisablehook, which prints it with a traceback; during a batch that is the
+    # user's Ctrl-C, already seen through ``stop``. Other exceptions still reach the hook.
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's own handler here (a background run ignores it)")
+
+    class Finalized:
+        def __init__(self, error):
+            self.error = error
+
+        def __del__(self):
+            raise self.error
+
+    reported = []
+
+    def hook(info):
+        reported.append(type(info.exc_value).__name__)
+
+    monkeypatch.setattr(sys, "unraisablehook", hook)
+    with batch._ctrl_c_kept(threading.Event()):
+        Finalized(KeyboardInterrupt())
+        Finalized(ValueError("kept"))
+    assert reported == ["ValueError"]
+    assert sys.unraisablehook is hook
+    Finalized(KeyboardInterrupt())
+    assert reported == ["ValueError", "KeyboardInterrupt"]
 
 
 def test_a_task_plans_without_pandas():

@@ -435,9 +435,10 @@ def _ctrl_c_kept(stop: threading.Event) -> Iterator[None]:
     """Ctrl-C also sets ``stop``, besides raising KeyboardInterrupt as usual.
 
     A KeyboardInterrupt that lands while the main thread runs a finalizer (the garbage
-    collector calls them wherever it runs) is printed as ignored and dropped; the batch
-    loop then still sees ``stop``. Only in the main thread, and only over Python's own
-    handler (an ignored SIGINT stays ignored).
+    collector calls them wherever it runs) is dropped by Python; the batch loop then
+    still sees ``stop``, and the drop is not reported (Python would print it as an
+    ignored exception, with a traceback, on the user's Ctrl-C). Only in the main thread,
+    and only over Python's own handler (an ignored SIGINT stays ignored).
     """
     if (threading.current_thread() is not threading.main_thread()
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
@@ -448,10 +449,18 @@ def _ctrl_c_kept(stop: threading.Event) -> Iterator[None]:
         stop.set()
         signal.default_int_handler(signum, frame)
 
+    previous_hook = sys.unraisablehook
+
+    def unraisable(info) -> None:
+        if not isinstance(info.exc_value, KeyboardInterrupt):
+            previous_hook(info)
+
     signal.signal(signal.SIGINT, handler)
+    sys.unraisablehook = unraisable
     try:
         yield
     finally:
+        sys.unraisablehook = previous_hook
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
