@@ -14,13 +14,14 @@ from collections.abc import Sequence
 from tigrid.errors import ScenarioError
 from tigrid.model.geometry import Motion, desired_arrival, path_of
 from tigrid.model.scenario import ObjectSpec, Scenario
-from tigrid.model.settings import DEFAULT_CELLS, SAMPLE_CELLS, Settings
+from tigrid.model.settings import DEFAULT_CELLS, SAMPLE_CELLS, ObjectGrid, Settings
 from tigrid.planning.stg import object_grid, relevant
 
 
 def check_sizes(scenario: Scenario, settings: Settings, obj: ObjectSpec,
-                obstacles: Sequence[Motion]) -> None:
-    """Refuse (ScenarioError) an object whose STG or samples would exceed the budget.
+                obstacles: Sequence[Motion]) -> ObjectGrid:
+    """Refuse (ScenarioError) an object whose STG or samples would exceed the budget;
+    otherwise return its grid (:func:`tigrid.planning.stg.object_grid`).
 
     The STG of the whole path over the whole horizon bounds every leg's; the planner's
     finer retries are skipped when they would not fit (:func:`fits`).
@@ -50,6 +51,7 @@ def check_sizes(scenario: Scenario, settings: Settings, obj: ObjectSpec,
                             f"max_cells >= {cells:.3g} (--max-cells)")
     duration = grid.horizon + length / obj.v_max
     check_samples(where, duration, settings, "sample_dt")
+    return grid
 
 
 def check_samples(where: str, duration: float, settings: Settings, key: str) -> None:

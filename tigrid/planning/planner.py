@@ -55,7 +55,7 @@ from tigrid.planning import budget, eikonal, reach
 from tigrid.planning.corridor import Corridor, corridor
 from tigrid.planning.optimal import Infeasible, LegQP, Start, Weights, free_path_time
 from tigrid.planning.profile import Limits, Profile, constant, crossing, join, samples, track
-from tigrid.planning.stg import STG, build_stg, object_grid, polyline_distances, relevant_many
+from tigrid.planning.stg import STG, build_stg, polyline_distances, relevant_many
 from tigrid.planning.stg import warm_up as stg_warm_up
 from tigrid.planning.trace import trace
 from tigrid.planning.trace import warm_up as trace_warm_up
@@ -423,8 +423,7 @@ class _ObjectPlanner:
         self.path: Route = path_of(obj)
         self.limits = Limits.of(obj)
         self.desired = desired_arrival(obj)
-        budget.check_sizes(scenario, settings, obj, obstacles)
-        self.grid = object_grid(settings, obj, obstacles)
+        self.grid = budget.check_sizes(scenario, settings, obj, obstacles)
         self.t_limit = obj.start_time + self.grid.horizon
         self.preview = max(5 * settings.control_cycle, (obj.v_max - obj.v_min) / obj.a_max)
         self.legs = [(s_end, arrive) for s_end, arrive in self.path.subtasks
