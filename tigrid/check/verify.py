@@ -522,8 +522,10 @@ def _stays_above(a: Motion, b: Motion, floor: float) -> bool:
     so one below the floor ends the proof at once.
     """
     lo, hi = _overlap(a, b)
-    if not np.isfinite(floor) or not lo <= hi:
-        return not lo <= hi
+    if not lo <= hi:
+        return True  # never present together
+    if not np.isfinite(floor):
+        return False
     target = floor + a.radius + b.radius + CONTACT
     lipschitz, slack = a.v_bound + b.v_bound, a.jump + b.jump
     t = np.linspace(lo, hi, _PROOF_INITIAL)

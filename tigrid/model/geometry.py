@@ -287,11 +287,7 @@ def straight_positions(motions: list[NominalMotion], t: np.ndarray,
     """Positions of :func:`is_straight_nominal` motions, shape ``(n, 2)``: sample ``k`` is
     motion ``which[k]`` at time ``t[k]``, each the value its own :meth:`Motion.position`
     gives, bit for bit."""
-    p0 = np.array([m.path._p0[0] for m in motions])[which]
-    direction = np.array([m.path._dir[0] for m in motions])[which]
-    t_start = np.array([m.t_start for m in motions])[which]
-    speed = np.array([m.speed for m in motions])[which]
-    length = np.array([m.path.length for m in motions])[which]
+    p0, direction, t_start, speed, length = (column[which] for column in _lines(motions))
     s = np.clip((t - t_start) * speed, 0.0, length)  # NominalMotion.s
     return p0 + s[:, None] * direction  # (Route.position's clip to [0, L] keeps s as it is)
 
@@ -301,13 +297,20 @@ def straight_tracks(motions: list[NominalMotion], t: np.ndarray
     """``x`` and ``y`` of :func:`is_straight_nominal` motions at every one of the times
     ``t``, each of shape ``(len(motions), t.size)``: row ``k`` is what motion ``k``'s own
     :meth:`Motion.position` gives, bit for bit."""
-    p0 = np.array([m.path._p0[0] for m in motions]).reshape(-1, 2)
-    direction = np.array([m.path._dir[0] for m in motions]).reshape(-1, 2)
-    t_start = np.array([m.t_start for m in motions])[:, None]
-    speed = np.array([m.speed for m in motions])[:, None]
-    length = np.array([m.path.length for m in motions])[:, None]
-    s = np.clip((t[None, :] - t_start) * speed, 0.0, length)  # NominalMotion.s
+    p0, direction, t_start, speed, length = _lines(motions)
+    s = np.clip((t[None, :] - t_start[:, None]) * speed[:, None], 0.0,
+                length[:, None])  # NominalMotion.s
     return p0[:, :1] + s * direction[:, :1], p0[:, 1:] + s * direction[:, 1:]
+
+
+def _lines(motions: list[NominalMotion]) -> tuple[np.ndarray, ...]:
+    """Per straight constant-speed motion: start point and unit direction (shape (n, 2)),
+    start time, speed and path length (shape (n,))."""
+    return (np.array([m.path._p0[0] for m in motions]).reshape(-1, 2),
+            np.array([m.path._dir[0] for m in motions]).reshape(-1, 2),
+            np.array([m.t_start for m in motions], dtype=float),
+            np.array([m.speed for m in motions], dtype=float),
+            np.array([m.path.length for m in motions], dtype=float))
 
 
 def nominal_motion(obj: ObjectSpec, after_goal: AfterGoal = AfterGoal.VANISH) -> NominalMotion:
