@@ -402,9 +402,9 @@ def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
 
 
 def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):
-    # Planners yield their profile stage as work; _plan_together runs a round's work on
-    # threads (Taichi's thread count) while it solves the round's fronts, and hands each
-    # planner back its own value, or the exception its work raised.
+    # Planners yield their profile stages and checks as work; _plan_together runs it on
+    # threads (Taichi's thread count) and hands each planner back its own value, or the
+    # exception its work raised.
     import threading
 
     from tigrid.planning import planner
@@ -437,6 +437,46 @@ def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypa
     assert planner._plan_together([Fake(returns_then_raises), Fake(raises), Fake(front)],
                                   None, {}) == [(False, "a", "KeyError"), (None, "IndexError"),
                                                 "field of front"]
+
+
+def test_a_planner_goes_on_as_soon_as_its_work_is_done(monkeypatch):
+    # The first planner's second work must run while the second planner's first work
+    # still runs (it waits for it): a planner is not held back until the others' work is
+    # done. The fronts, though, are solved only once no work runs, all together: each
+    # batch holds every planner's next front, whatever the threads' timing.
+    import threading
+
+    from tigrid.planning import planner
+
+    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
+    batches = []
+
+    def solve_fronts(fronts, settings, timings):
+        batches.append(list(fronts))
+        return [f"field of {f}" for f in fronts]
+
+    monkeypatch.setattr(planner, "_solve_fronts", solve_fronts)
+    second_ran = threading.Event()
+
+    def quick_then_signal():
+        yield planner._Work(lambda: None)
+        yield planner._Work(second_ran.set)
+        return (yield "front a")
+
+    def waits_for_the_other():
+        value, error, _ = yield planner._Work(lambda: second_ran.wait(timeout=30))
+        assert error is None
+        first = yield "front b"
+        return value, first, (yield "front b2")
+
+    class Fake:
+        def __init__(self, run):
+            self.run = run
+
+    assert planner._plan_together([Fake(quick_then_signal), Fake(waits_for_the_other)],
+                                  None, {}) == ["field of front a",
+                                                (True, "field of front b", "field of front b2")]
+    assert batches == [["front a", "front b"], ["front b2"]]
 
 
 def test_a_retry_whose_leg_problem_was_solved_before_reuses_its_profile(monkeypatch):

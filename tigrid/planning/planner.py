@@ -14,11 +14,12 @@ infeasible with the reason.
 
 Objects whose planning cannot depend on each other (:func:`_independent`: their routes stay
 so far apart that neither can forbid a cell of the other's STG, whatever its motion) are
-planned side by side, consecutive ones in priority order: their Eikonal fronts, which are
-final at the same time, are solved together (:func:`tigrid.planning.eikonal.solve_many`),
-so that the parallel relaxation has work for every thread, and their profile stages
-(Clarabel leaves the GIL while it solves; no Taichi) run on threads beside each other and
-beside that solve. Their plans are the ones planning them one after the other gives.
+planned side by side, consecutive ones in priority order: their profile stages and checks
+(numpy, scipy and Clarabel, which leaves the GIL while it solves; no Taichi) run on threads
+as soon as they are asked for, beside each other and beside the planning thread's grids,
+and their Eikonal fronts are solved together (:func:`tigrid.planning.eikonal.solve_many`)
+once nothing else can go on, so that the parallel relaxation has work for every thread.
+Their plans are the ones planning them one after the other gives.
 """
 
 from __future__ import annotations
@@ -27,9 +28,9 @@ import contextlib
 import dataclasses
 import functools
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from collections.abc import Callable, Generator, Mapping
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -154,12 +155,12 @@ _Front = tuple
 
 @dataclass(frozen=True, eq=False)
 class _Work:
-    """What a planner yields for a leg's profile stage: ``run()`` computes it. It is sent
-    back ``(value, error, seconds)``: what ``run`` returned (None if it raised), the
-    exception it raised (None if none) and the seconds it took.
+    """What a planner yields for a leg's profile stage or a check: ``run()`` computes it.
+    It is sent back ``(value, error, seconds)``: what ``run`` returned (None if it raised),
+    the exception it raised (None if none) and the seconds it took.
 
     :func:`_plan_together` runs the work of robots planned side by side on threads, beside
-    each other and beside their fronts' solve: it is numpy, scipy and Clarabel (which
+    each other and beside the planning thread: it is numpy, scipy and Clarabel (which
     leaves the GIL while it factors and solves), never Taichi, whose kernels run on the
     thread that plans.
     """
@@ -195,9 +196,9 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
         The plan (one entry per scenario object, in scenario order; ``settings`` as used;
         ``timings`` in seconds (``warmup_s``: Taichi's start-up, the JIT compilation of
         the trace, reachability and STG kernels and of the solvers for new grid shapes,
-        kept apart from the planning stages and from ``total_s``; ``profile_s`` adds up
-        the wall time of each robot's profile stages, which robots planned side by side
-        run at once) and each object's legs.
+        kept apart from the planning stages and from ``total_s``; ``profile_s`` and
+        ``verify_s`` add up the wall time of each robot's profile stages and checks, which
+        robots planned side by side run at once) and each object's legs.
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
@@ -285,35 +286,51 @@ def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
                    timings: dict[str, float]) -> list[tuple[ObjectPlan, tuple[Leg, ...]]]:
-    """Run independent planners side by side. Whenever all that still plan wait, their
-    fronts are solved in one :func:`tigrid.planning.eikonal.solve_many` and, meanwhile,
-    their profile stages (:class:`_Work`) run on up to Taichi's thread count of threads.
-    Each planner gets what it would alone, in the same order: the plans are the same."""
+    """Run independent planners side by side.
+
+    A planner's work (:class:`_Work`: a profile stage, a check) goes to one of Taichi's
+    thread count of threads as soon as the planner asks for it, and the planner goes on
+    as soon as it is done, while this thread advances the others (their grids and
+    reachability: Taichi's). Whenever no planner can go on without a front, the fronts
+    asked for so far are solved in one :func:`tigrid.planning.eikonal.solve_many`, beside
+    the work still running. Each planner gets what it would alone, in the same order: the
+    plans are the same.
+    """
     runs = [planner.run() for planner in planners]
     results: list = [None] * len(runs)
-    waiting: dict[int, _Front | _Work] = {}
     threads = runtime.settings()["threads"] if len(planners) > 1 else 1
+    ready: deque[tuple[int, Any]] = deque((k, None) for k in range(len(runs)))
+    fronts: dict[int, _Front] = {}
+    running: dict[Future, int] = {}
 
-    def advance(k: int, sent: Any) -> None:
-        try:
-            waiting[k] = runs[k].send(sent)
-        except StopIteration as done:
-            results[k] = done.value
+    def finished(block: bool) -> list[tuple[int, Any]]:
+        done = (wait(running, return_when=FIRST_COMPLETED).done if block
+                else [future for future in running if future.done()])
+        return [(running.pop(future), future.result())
+                for future in sorted(done, key=running.__getitem__)]
 
     with ThreadPoolExecutor(threads) if threads > 1 else contextlib.nullcontext() as pool:
-        for k in range(len(runs)):
-            advance(k, None)
-        while waiting:
-            order = sorted(waiting)
-            works = {k: waiting.pop(k).run for k in order if isinstance(waiting[k], _Work)}
-            running = {k: pool.submit(_timed, run) for k, run in works.items()} if pool else {}
-            fronts = [k for k in order if k not in works]
-            sent = dict(zip(fronts, _solve_fronts([waiting.pop(k) for k in fronts],
-                                                  settings, timings), strict=True))
-            sent.update((k, running[k].result() if pool else _timed(run))
-                        for k, run in works.items())
-            for k in order:
-                advance(k, sent[k])
+        while ready or fronts or running:
+            while ready:
+                k, sent = ready.popleft()
+                try:
+                    need = runs[k].send(sent)
+                except StopIteration as done:
+                    results[k] = done.value
+                    continue
+                if not isinstance(need, _Work):
+                    fronts[k] = need
+                elif pool is None:
+                    ready.append((k, _timed(need.run)))
+                else:
+                    running[pool.submit(_timed, need.run)] = k
+                ready.extend(finished(block=False))
+            if running:
+                ready.extend(finished(block=True))
+            elif fronts:
+                order = sorted(fronts)
+                ready.extend(zip(order, _solve_fronts([fronts.pop(k) for k in order],
+                                                      settings, timings), strict=True))
     return results
 
 
@@ -439,8 +456,8 @@ class _ObjectPlanner:
         nominal = constant(self.obj.start_time, 0.0, self.obj.speed, self.path.length,
                            self.settings.control_cycle)
         # Whether the nominal motion may stay: the check stops at its first collision.
-        nominal_check = (self._check(nominal, first_collision=True) if self._keeps_nominal()
-                         else None)
+        nominal_check = ((yield from self._check(nominal, first_collision=True))
+                         if self._keeps_nominal() else None)
         if nominal_check and nominal_check.problem is None:
             return self._result(Status.UNCHANGED, None, nominal_check, [])
         reason = None
@@ -464,11 +481,11 @@ class _ObjectPlanner:
             except _Blocked as blocked:
                 reason = reason or str(blocked)
                 continue
-            checked = self._check(profile)
+            checked = yield from self._check(profile)
             if checked.problem is None:
                 return self._result(Status.PLANNED, None, checked, legs)
             reason = reason or checked.problem
-        return self._result(Status.INFEASIBLE, reason, self._check(nominal), [])
+        return self._result(Status.INFEASIBLE, reason, (yield from self._check(nominal)), [])
 
     # -- one attempt -------------------------------------------------------------------------
 
@@ -677,11 +694,20 @@ class _ObjectPlanner:
         return all(abs(self.obj.start_time + s / self.obj.speed - arrive) < NOMINAL_TIME
                    for s, arrive in ends)
 
-    def _check(self, profile: Profile, first_collision: bool = False) -> _Checked:
+    def _check(self, profile: Profile,
+               first_collision: bool = False) -> Generator[_Work, Any, _Checked]:
         """Sample ``profile`` and check it against the limits and every obstacle (up to
         the first collision with ``first_collision``: the clearance is the minimum only
-        when there is none)."""
-        clock = time.perf_counter()
+        when there is none), as work (numpy alone) that may run beside other planners'."""
+        checked, error, elapsed = yield _Work(functools.partial(self._checked, profile,
+                                                                first_collision))
+        self.timings["verify_s"] += elapsed
+        if error is not None:
+            raise error
+        return checked
+
+    def _checked(self, profile: Profile, first_collision: bool) -> _Checked:
+        """What :meth:`_check` finds."""
         sampled = samples(profile, self.path, self.obj.start_time, self.settings.sample_dt)
         mine = object_motion(self.obj, sampled, self.settings.after_goal)
         found, clearance = check_object(self.obj, sampled, mine, self.checked,
@@ -695,7 +721,6 @@ class _ObjectPlanner:
             problem = (f"no profile within a_max={self.obj.a_max:g} follows the speed "
                        f"paths found (the first: {first.detail} at t={first.t:.2f} s near "
                        f"({first.x:.1f}, {first.y:.1f}))")
-        self.timings["verify_s"] += time.perf_counter() - clock
         return _Checked(sampled, clearance, problem)
 
     # -- reasons -----------------------------------------------------------------------------
