@@ -365,15 +365,69 @@ def test_first_workers_are_forks_until_taichi_runs_here():
     assert _python(code, env) == ["spawn", "False", "True", "spawn"]
 
 
-def test_faults_are_recorded_and_the_rest_complete(client, tmp_path):
-    # Last in the module: it restarts one worker and kills three.
-    names = ["ok0", "boom", "ok1", "hang", "ok2", "kill", "ok3", "ok4"]
+def test_chunk_sizes_follow_the_task_times():
+    assert batch._chunk_size([], 200, 2) == 1  # no time known yet
+    assert batch._chunk_size([0.05, 0.05, 0.07], 200, 2) == int(batch.CHUNK_S / 0.05)
+    assert batch._chunk_size([0.001], 200, 2) == batch.CHUNK_MAX
+    assert batch._chunk_size([5.0], 200, 2) == 1  # long tasks go alone
+    assert batch._chunk_size([0.01], 20, 2) == 2  # a quarter of each worker's share
+    assert batch._chunk_size([0.01], 7, 2) == 1
+
+
+def test_a_task_put_back_alone_is_chunked_alone():
+    tasks = [batch.Task(f"t{i}", "f", (), None) for i in range(6)]
+    queue = batch._Queue(tasks)
+    first = queue.take(3)
+    assert [t.id for t in first] == ["t0", "t1", "t2"]
+    queue.put_back(first, alone=True)
+    assert [[t.id for t in queue.take(3)] for _ in range(4)] == \
+        [["t0"], ["t1"], ["t2"], ["t3", "t4", "t5"]]
+    assert (len(queue), queue.submitted) == (0, 5)
+
+
+def test_a_task_reaching_a_worker_stuck_on_a_timed_out_one_does_not_plan(monkeypatch):
+    # The worker's planner thread still runs the task that timed out: the next task must
+    # not wait behind it (and be recorded as timed out itself); it waits for the restart
+    # and, without one, ends the process, so Dask runs it elsewhere.
+    class Ended(Exception):
+        pass
+
+    def end(code):
+        raise Ended(code)
+
+    waits = []
+    monkeypatch.setattr(batch, "_worker_address", lambda: "tcp://127.0.0.1:1")
+    monkeypatch.setattr(batch.time, "sleep", waits.append)
+    monkeypatch.setattr(batch.os, "_exit", end)
+    monkeypatch.setattr(batch._STUCK, "is_set", lambda: True)
+    planned = []
+    task = batch.Task("t0", "f", (), None)
+    with pytest.raises(Ended):
+        batch.run_task(task, 1.0, plan=planned.append)
+    assert waits == [batch._STUCK_WAIT] and planned == []
+
+
+def test_a_batch_of_short_tasks_runs_in_chunks(client, tmp_path):
+    files = [_copy(tmp_path, f"c{i}") for i in range(24)]
+    result = batch.run_batch(batch.expand(files, []), tmp_path / "out", client)
+    assert (result.ran, result.failed) == (24, 0)
+    assert result.chunks < 24
+    assert len(batch.Journal(tmp_path / "out").read()) == 24
+
+
+def test_faults_are_recorded_and_the_rest_complete(client, tmp_path, monkeypatch):
+    # Last in the module: it restarts one worker and kills six. Chunks of three tasks:
+    # a fault inside a chunk costs no other task of it its result. The hang stops its
+    # chunk (ok2 and ok3 run later); the kill's chunk dies three times, then each of its
+    # tasks runs alone, and only the kill is recorded failed.
+    monkeypatch.setattr(batch, "_chunk_size", lambda times, left, workers: 3)
+    names = ["ok0", "boom", "ok1", "hang", "ok2", "ok3", "ok4", "kill", "ok5"]
     files = [_copy(tmp_path, name) for name in names]
     out = tmp_path / "out"
     result = batch.run_batch(batch.expand(files, []), out, client, timeout=10.0,
                              plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
     rows = pd.read_csv(out / "results.csv").set_index("scenario")
-    assert (result.ran, result.failed) == (8, 3), rows[["status", "reason", "worker"]]
+    assert (result.ran, result.failed) == (9, 3), rows[["status", "reason", "worker"]]
     assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
     assert rows.loc["hang", "reason"] == "timed out after 10 s (--task-timeout)"
     assert "KilledWorker" in rows.loc["kill", "reason"]

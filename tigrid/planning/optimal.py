@@ -972,8 +972,6 @@ def _support(weights: np.ndarray) -> np.ndarray:
     return weights > QP_CERTIFICATE_RTOL * weights.max()
 
 
-
-
 def _solve_osqp(P, q, A, low, high, warm):
     import osqp
 

@@ -2,7 +2,9 @@
 
 A batch is the cross product of scenario files and ``--param`` values (:func:`expand`);
 each (scenario, parameter combination) is one :class:`Task`, planned by :func:`run_task` on
-a Dask worker process. :func:`open_cluster` starts a ``distributed.LocalCluster`` of
+a Dask worker process, in chunks of short tasks per Dask task (:func:`run_tasks`, sized by
+:func:`_chunk_size`) so that the engine's own cost is paid once per chunk.
+:func:`open_cluster` starts a ``distributed.LocalCluster`` of
 single-threaded worker processes (or connects to a running scheduler) and gives every
 worker its share of the cores for Taichi, initialised once per process by a worker plugin.
 :func:`run_batch` submits the tasks, journals every finished one in ``DIR/tasks.jsonl``
@@ -18,6 +20,7 @@ restarted, so the hung computation really stops) or kills its worker (Dask's
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import contextlib
 import hashlib
@@ -62,6 +65,12 @@ FAILED = "failed"  # the status of every row of a task that gave no plan
 # was running beside a fault (on a worker restarted after a timeout) has one strike too.
 ALLOWED_FAILURES = 2
 JOURNAL = "tasks.jsonl"
+# A Dask task plans a chunk of tasks, one after the other (run_tasks): the engine's own CPU
+# per Dask task (about 6 ms in the batch process and 6 ms in the worker, on the cores the
+# planning uses) is paid once per chunk. A chunk holds about CHUNK_S seconds of planning
+# at the median task time so far, at most CHUNK_MAX tasks (see _chunk_size).
+CHUNK_S = 0.3
+CHUNK_MAX = 8
 
 log = logging.getLogger(__name__)
 
@@ -156,6 +165,10 @@ def expand(files: Sequence[str], params: Sequence[overrides.Param]) -> list[Task
 # on one thread of its own, for all its tasks: also one plan at a time per process, whatever
 # the worker's thread count; and a task can wait for it with a timeout.
 _PLANNER_THREAD: concurrent.futures.ThreadPoolExecutor | None = None
+# Set on a worker once a task has timed out there: its planner thread still runs that
+# task, and the worker is about to be restarted (see run_task).
+_STUCK = threading.Event()
+_STUCK_WAIT = 60.0
 
 
 def _planner_thread() -> concurrent.futures.ThreadPoolExecutor:
@@ -195,6 +208,14 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
     record = {"task": task.id, "ok": False, "reason": None, "rows": [], "task_s": math.nan,
               "worker": worker or f"pid {os.getpid()}", "restart": False, "plan": None}
     clock = time.perf_counter()
+    if worker and _STUCK.is_set():
+        # The planner thread still runs a task that timed out, and the batch is
+        # restarting this worker: this task waits for that (Dask then runs it elsewhere,
+        # as after any worker death) instead of its own timeout behind that task, which
+        # would record it as timed out. With no restart in _STUCK_WAIT (a worker without
+        # a nanny), the process ends itself.
+        time.sleep(_STUCK_WAIT)
+        os._exit(3)
     try:
         if worker:
             result, record["task_s"] = _planner_thread().submit(
@@ -208,12 +229,26 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
     except concurrent.futures.TimeoutError:
         record["reason"] = f"timed out after {timeout:g} s (--task-timeout)"
         record["restart"] = True
+        _STUCK.set()
     except Exception as exc:  # a fault in one task is its result, not the batch's end
         record["reason"] = _one_line(exc)
     if not record["ok"]:
         record["task_s"] = time.perf_counter() - clock
         record["rows"] = failed_rows(task, record["reason"], record["worker"], record["task_s"])
     return record
+
+
+def run_tasks(tasks: Sequence[Task], timeout: float | None = None, keep_plan: bool = False,
+              plan: Callable[[Scenario], Plan] | None = None) -> list[dict]:
+    """:func:`run_task` for each of ``tasks`` in turn (one Dask task, a chunk): their
+    records. A task that times out ends the chunk (its worker must be restarted): the
+    tasks after it are not run and get no record."""
+    records = []
+    for task in tasks:
+        records.append(run_task(task, timeout, keep_plan, plan))
+        if records[-1]["restart"]:
+            break
+    return records
 
 
 def plan_scenario(scenario: Scenario) -> Plan:
@@ -485,7 +520,8 @@ def dashboard_line(client) -> str:
 
 @dataclass
 class BatchResult:
-    """What :func:`run_batch` did: ``wall_s`` from the first submission to the last file
+    """What :func:`run_batch` did: ``chunks`` the Dask tasks it submitted (chunks of
+    tasks, see :func:`run_tasks`), ``wall_s`` from the first submission to the last file
     written, ``tasks_s`` to the last task's result; ``paths`` keyed ``results``,
     ``results_csv``, ``summary``, ``summary_csv``, ``html``."""
 
@@ -497,6 +533,7 @@ class BatchResult:
     tasks_s: float
     interrupted: bool
     paths: dict[str, Path]
+    chunks: int = 0
 
 
 class Journal:
@@ -538,9 +575,15 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
               progress: TextIO | None = None, command: str = "") -> BatchResult:
     """Run ``tasks`` on ``client``'s cluster, skipping those ``out_dir`` already holds.
 
-    Every finished task is journalled at once; on return (also after Ctrl-C, which
-    cancels what is left and sets ``interrupted``) the result files are written from
-    the journal for the tasks of this batch that finished.
+    The tasks go to the cluster in chunks (one Dask task each, :func:`run_tasks`), sized
+    by :func:`_chunk_size` as task times come in, twice the workers' count of them in
+    flight. A chunk's tasks that a timeout stopped run again in later chunks; when a
+    chunk of several tasks kills its workers (Dask's ``KilledWorker``), each of its tasks
+    runs again alone, so only the one that kills is recorded as failed.
+
+    Every finished task is journalled as soon as its chunk returns; on return (also
+    after Ctrl-C, which cancels what is left and sets ``interrupted``) the result files
+    are written from the journal for the tasks of this batch that finished.
 
     Parameters
     ----------
@@ -573,45 +616,73 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     interrupted = False
     from distributed import as_completed
 
-    futures = []
+    queue = _Queue(todo)
+    running: dict[Any, list[Task]] = {}
+    restarts: list[threading.Thread] = []
+    # Results come with the futures: fetched as soon as a chunk is done, before a worker
+    # that dies (a task that kills it) can take them along, to be computed again.
+    done_futures = as_completed(with_results=True, raise_errors=False)
     preload = None
     stop = threading.Event()
+    workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
+
+    def submit() -> None:
+        # Twice the workers' count of chunks in flight: Dask holds the extra ones on the
+        # scheduler (a worker runs one at a time) and hands them out as workers free up.
+        while queue and len(running) < 2 * workers:
+            chunk = queue.take(_chunk_size(queue.times, len(queue), workers))
+            future = client.submit(run_tasks, chunk, timeout, keep_plans, plan,
+                                   key=f"tigrid-plan-{queue.submitted}-{chunk[0].id}",
+                                   pure=False)
+            running[future] = chunk
+            done_futures.add(future)
+
     with _ctrl_c_kept(stop):
         try:
-            # One graph for every task (one message to the scheduler, not one per task).
-            futures = client.map(run_task, todo, timeout=timeout, keep_plan=keep_plans,
-                                 plan=plan, key=[f"tigrid-plan-{task.id}" for task in todo],
-                                 pure=False) if todo else []
-            by_key = {future.key: task for future, task in zip(futures, todo, strict=True)}
+            submit()
             if todo:
                 preload = threading.Thread(target=_import_writer, name="tigrid-preload",
                                            daemon=True)
                 preload.start()
-            for future in as_completed(futures):
-                task = by_key[future.key]
-                record = _record(future, task)
+            for future, result in done_futures:
+                chunk = running.pop(future)
+                records = _records(future, result, chunk)
                 future.release()
-                if record.pop("restart", False):
-                    _restart(client, record["worker"])
-                if keep_plans and record.get("plan"):
-                    write_atomic(out / "plans" / f"{task.id}.json", record["plan"])
-                journal.append(record)
-                ran += 1
-                failed += not record["ok"]
-                bar.update(ok=record["ok"])
+                if records is None:  # a chunk that killed workers: its tasks run alone
+                    queue.put_back(chunk, alone=True)
+                else:
+                    queue.put_back(chunk[len(records):])  # after a timeout
+                for record in records or ():
+                    if record.pop("restart", False):  # in the background: it takes seconds
+                        restarts.append(threading.Thread(
+                            target=_restart, args=(client, record["worker"]), daemon=True))
+                        restarts[-1].start()
+                    if keep_plans and record.get("plan"):
+                        write_atomic(out / "plans" / f"{record['task']}.json",
+                                     record["plan"])
+                    journal.append(record)
+                    if record["ok"]:
+                        queue.times.append(record["task_s"])
+                    ran += 1
+                    failed += not record["ok"]
+                    bar.update(ok=record["ok"])
                 if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
                     raise KeyboardInterrupt
+                submit()
         except KeyboardInterrupt:
             interrupted = True
-            client.cancel([f for f in futures if not f.done()])
+            client.cancel([f for f in running if not f.done()])
         finally:
             bar.close()
     tasks_s = time.perf_counter() - clock
+    for thread in restarts:
+        thread.join()
     if preload is not None:
         preload.join()
     paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=tasks_s)
     return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed,
-                       time.perf_counter() - clock, tasks_s, interrupted, paths)
+                       time.perf_counter() - clock, tasks_s, interrupted, paths,
+                       queue.submitted)
 
 
 def _import_writer() -> None:
@@ -624,20 +695,67 @@ def _import_writer() -> None:
     import tigrid.report.batch  # noqa: F401
 
 
-def _record(future, task: Task) -> dict:
-    """The task's record, also when Dask gave up on it (its worker died)."""
+class _Queue:
+    """The tasks not yet submitted, in order, and the planning times of those finished
+    (``times``); a task put back after its chunk killed workers runs alone."""
+
+    def __init__(self, tasks: Sequence[Task]):
+        self.tasks: collections.deque[Task] = collections.deque(tasks)
+        self.alone: set[str] = set()
+        self.times: list[float] = []
+        self.submitted = 0
+
+    def __len__(self) -> int:
+        return len(self.tasks)
+
+    def take(self, size: int) -> list[Task]:
+        """The next chunk: up to ``size`` tasks, or one that runs alone."""
+        chunk = [self.tasks.popleft()]
+        while (len(chunk) < size and self.tasks and chunk[0].id not in self.alone
+               and self.tasks[0].id not in self.alone):
+            chunk.append(self.tasks.popleft())
+        self.submitted += 1
+        return chunk
+
+    def put_back(self, tasks: Sequence[Task], alone: bool = False) -> None:
+        """``tasks`` first again (their chunk did not run them)."""
+        self.tasks.extendleft(reversed(tasks))
+        if alone:
+            self.alone.update(task.id for task in tasks)
+
+
+def _chunk_size(times: Sequence[float], left: int, workers: int) -> int:
+    """Tasks in the next chunk: one until a task time is known, then about
+    :data:`CHUNK_S` of planning at the median task time, at most :data:`CHUNK_MAX`, and
+    at most a quarter of each worker's share of the ``left`` tasks, so chunks shrink to
+    single tasks towards the end and the workers finish together."""
+    if not times:
+        return 1
+    typical = max(float(np.median(times)), 1e-3)
+    return max(1, min(CHUNK_MAX, int(CHUNK_S / typical), left // (4 * workers)))
+
+
+def _records(future, result, chunk: Sequence[Task]) -> list[dict] | None:
+    """The chunk's records from its ``future`` and the ``result`` fetched with it, also
+    when Dask gave up on it; None when a chunk of several tasks killed its workers (which
+    one did is not known: each runs again alone)."""
     from distributed import KilledWorker
 
-    try:
-        return future.result()
-    except KilledWorker:
+    if future.status == "finished":
+        return result
+    # An erred future's result is (type, exception, traceback); a cancelled one's, the
+    # CancelledError.
+    exc = result[1] if isinstance(result, tuple) else result
+    if isinstance(exc, KilledWorker):
+        if len(chunk) > 1:
+            return None
         reason = (f"its worker died {ALLOWED_FAILURES + 1} time(s) while running it "
                   f"(KilledWorker)")
-    except Exception as exc:  # an engine fault reported for this task
+    else:  # an engine fault reported for this chunk
         reason = f"engine: {_one_line(exc)}"
-    return {"task": task.id, "ok": False, "reason": reason,
-            "rows": failed_rows(task, reason, "", math.nan), "task_s": math.nan,
-            "worker": "", "restart": False, "plan": None}
+    return [{"task": task.id, "ok": False, "reason": reason,
+             "rows": failed_rows(task, reason, "", math.nan), "task_s": math.nan,
+             "worker": "", "restart": False, "plan": None} for task in chunk]
 
 
 def _restart(client, worker: str) -> None:
@@ -779,7 +897,6 @@ class Progress:
         if self.stream:
             self.stream.write(("\r" if self.live else "") + self.line() + "\n")
             self.stream.flush()
-
 
 
 # -- the engine against one process ------------------------------------------------------
