@@ -367,7 +367,7 @@ def test_first_workers_are_forks_until_taichi_runs_here():
 
 def test_chunk_sizes_follow_the_task_times():
     assert batch._chunk_size([], 200, 2) == 1  # no time known yet
-    assert batch._chunk_size([0.05, 0.05, 0.07], 200, 2) == int(batch.CHUNK_S / 0.05)
+    assert batch._chunk_size([0.05, 0.05, 0.07], 200, 2) == 6  # 0.3 s of them
     assert batch._chunk_size([0.001], 200, 2) == batch.CHUNK_MAX
     assert batch._chunk_size([5.0], 200, 2) == 1  # long tasks go alone
     assert batch._chunk_size([0.01], 20, 2) == 2  # a quarter of each worker's share

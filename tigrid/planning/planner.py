@@ -291,10 +291,10 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
     A planner's work (:class:`_Work`: a profile stage, a check) goes to one of Taichi's
     thread count of threads as soon as the planner asks for it, and the planner goes on
     as soon as it is done, while this thread advances the others (their grids and
-    reachability: Taichi's). Whenever no planner can go on without a front, the fronts
-    asked for so far are solved in one :func:`tigrid.planning.eikonal.solve_many`, beside
-    the work still running. Each planner gets what it would alone, in the same order: the
-    plans are the same.
+    reachability: Taichi's). Once no work runs and no planner can go on without a front,
+    the fronts asked for are solved in one :func:`tigrid.planning.eikonal.solve_many`:
+    every waiting planner's next front, whatever the threads' timing. Each planner gets
+    what it would alone, in the same order: the plans are the same.
     """
     runs = [planner.run() for planner in planners]
     results: list = [None] * len(runs)
@@ -451,8 +451,9 @@ class _ObjectPlanner:
         self._profiles: dict[tuple, Profile | str] = {}
 
     def run(self) -> _Planning:
-        """Plan the object: a generator that yields each front it needs solved (see
-        :func:`_plan_together`) and returns the plan and its legs."""
+        """Plan the object: a generator that yields each front it needs solved and each
+        work it needs run (its profile stages and checks; see :func:`_plan_together`) and
+        returns the plan and its legs."""
         nominal = constant(self.obj.start_time, 0.0, self.obj.speed, self.path.length,
                            self.settings.control_cycle)
         # Whether the nominal motion may stay: the check stops at its first collision.

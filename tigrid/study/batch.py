@@ -1,16 +1,16 @@
-"""``tigrid batch``: many scenarios and parameter sweeps, one Dask task per plan.
+"""``tigrid batch``: many scenarios and parameter sweeps on Dask, in chunks of plans.
 
 A batch is the cross product of scenario files and ``--param`` values (:func:`expand`);
 each (scenario, parameter combination) is one :class:`Task`, planned by :func:`run_task` on
-a Dask worker process, in chunks of short tasks per Dask task (:func:`run_tasks`, sized by
-:func:`_chunk_size`) so that the engine's own cost is paid once per chunk.
-:func:`open_cluster` starts a ``distributed.LocalCluster`` of
-single-threaded worker processes (or connects to a running scheduler) and gives every
-worker its share of the cores for Taichi, initialised once per process by a worker plugin.
-:func:`run_batch` submits the tasks, journals every finished one in ``DIR/tasks.jsonl``
-as it arrives (so a rerun skips it, and Ctrl-C loses nothing finished) and writes the
-results (:data:`RESULT_COLUMNS`, Parquet and CSV), the summary by parameter combination
-(:data:`SUMMARY_COLUMNS`) and ``DIR/index.html``.
+a Dask worker process; short tasks go several to a Dask task (:func:`run_tasks`, chunks
+sized by :func:`_chunk_size`), so that the engine's own cost is paid once per chunk.
+:func:`open_cluster` starts a ``distributed.LocalCluster`` of single-threaded worker
+processes (or connects to a running scheduler) and gives every worker its share of the
+cores for Taichi, initialised once per process by a worker plugin. :func:`run_batch`
+submits the chunks, journals every finished task in ``DIR/tasks.jsonl`` as its chunk
+returns (so a rerun skips it, and Ctrl-C loses only the chunks still running) and writes
+the results (:data:`RESULT_COLUMNS`, Parquet and CSV), the summary by parameter
+combination (:data:`SUMMARY_COLUMNS`) and ``DIR/index.html``.
 
 Faults are results, not crashes: a task that raises, runs past its timeout (its worker is
 restarted, so the hung computation really stops) or kills its worker (Dask's
@@ -619,18 +619,20 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     queue = _Queue(todo)
     running: dict[Any, list[Task]] = {}
     restarts: list[threading.Thread] = []
+    threads = _Threads(client)
     # Results come with the futures: fetched as soon as a chunk is done, before a worker
     # that dies (a task that kills it) can take them along, to be computed again.
     done_futures = as_completed(with_results=True, raise_errors=False)
     preload = None
     stop = threading.Event()
-    workers = max(1, len(client.scheduler_info(n_workers=-1)["workers"]))
 
     def submit() -> None:
-        # Twice the workers' count of chunks in flight: Dask holds the extra ones on the
-        # scheduler (a worker runs one at a time) and hands them out as workers free up.
-        while queue and len(running) < 2 * workers:
-            chunk = queue.take(_chunk_size(queue.times, len(queue), workers))
+        # More chunks in flight than twice the workers' threads: Dask then holds the
+        # extra ones on the scheduler (it queues a group of tasks larger than that) and
+        # hands each worker thread one at a time (worker-saturation 1.0) as they free up.
+        n = threads.count()
+        while queue and len(running) <= 2 * n:
+            chunk = queue.take(_chunk_size(queue.times, len(queue), n))
             future = client.submit(run_tasks, chunk, timeout, keep_plans, plan,
                                    key=f"tigrid-plan-{queue.submitted}-{chunk[0].id}",
                                    pure=False)
@@ -675,8 +677,11 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
         finally:
             bar.close()
     tasks_s = time.perf_counter() - clock
-    for thread in restarts:
-        thread.join()
+    try:
+        for thread in restarts:
+            thread.join()
+    except KeyboardInterrupt:  # a second Ctrl-C: the files are still written
+        interrupted = True
     if preload is not None:
         preload.join()
     paths = write_outputs(out, tasks, journal.read(), command=command, wall_s=tasks_s)
@@ -726,19 +731,34 @@ class _Queue:
 
 def _chunk_size(times: Sequence[float], left: int, workers: int) -> int:
     """Tasks in the next chunk: one until a task time is known, then about
-    :data:`CHUNK_S` of planning at the median task time, at most :data:`CHUNK_MAX`, and
-    at most a quarter of each worker's share of the ``left`` tasks, so chunks shrink to
-    single tasks towards the end and the workers finish together."""
+    :data:`CHUNK_S` of planning at the median of the last 256 task times, at most
+    :data:`CHUNK_MAX`, and at most a quarter of each worker's share of the ``left`` tasks,
+    so chunks shrink to single tasks towards the end and the workers finish together."""
     if not times:
         return 1
-    typical = max(float(np.median(times)), 1e-3)
-    return max(1, min(CHUNK_MAX, int(CHUNK_S / typical), left // (4 * workers)))
+    typical = max(float(np.median(times[-256:])), 1e-3)
+    return max(1, min(CHUNK_MAX, round(CHUNK_S / typical), left // (4 * workers)))
+
+
+class _Threads:
+    """The cluster's worker threads, asked of the scheduler at most once a second
+    (workers of a cluster of one's own may join while the batch runs)."""
+
+    def __init__(self, client):
+        self.client, self.known, self.asked = client, 1, -math.inf
+
+    def count(self) -> int:
+        if time.monotonic() - self.asked >= 1.0:
+            self.asked = time.monotonic()
+            workers = self.client.scheduler_info(n_workers=-1)["workers"].values()
+            self.known = max(1, sum(int(w.get("nthreads", 1)) for w in workers))
+        return self.known
 
 
 def _records(future, result, chunk: Sequence[Task]) -> list[dict] | None:
     """The chunk's records from its ``future`` and the ``result`` fetched with it, also
-    when Dask gave up on it; None when a chunk of several tasks killed its workers (which
-    one did is not known: each runs again alone)."""
+    when Dask gave up on it; None when a chunk of several tasks failed as a whole (it
+    killed its workers: which task did is not known, so each runs again alone)."""
     from distributed import KilledWorker
 
     if future.status == "finished":
@@ -746,12 +766,12 @@ def _records(future, result, chunk: Sequence[Task]) -> list[dict] | None:
     # An erred future's result is (type, exception, traceback); a cancelled one's, the
     # CancelledError.
     exc = result[1] if isinstance(result, tuple) else result
+    if len(chunk) > 1 and not future.cancelled():
+        return None  # the fault is one task's: each runs again alone
     if isinstance(exc, KilledWorker):
-        if len(chunk) > 1:
-            return None
         reason = (f"its worker died {ALLOWED_FAILURES + 1} time(s) while running it "
                   f"(KilledWorker)")
-    else:  # an engine fault reported for this chunk
+    else:  # an engine fault reported for this task
         reason = f"engine: {_one_line(exc)}"
     return [{"task": task.id, "ok": False, "reason": reason,
              "rows": failed_rows(task, reason, "", math.nan), "task_s": math.nan,
