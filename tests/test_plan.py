@@ -479,6 +479,38 @@ def test_a_planner_goes_on_as_soon_as_its_work_is_done(monkeypatch):
     assert batches == [["front a", "front b"], ["front b2"]]
 
 
+def test_a_check_runs_on_the_planning_thread_unless_other_work_runs(monkeypatch):
+    # Short work (a check) goes to a thread only while other work runs beside it.
+    import threading
+
+    from tigrid.planning import planner
+
+    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
+    other_running = threading.Event()
+
+    def here():
+        return threading.current_thread() is threading.main_thread()
+
+    def checks():
+        alone, _, _ = yield planner._Work(here, short=True)
+        def beside():
+            other_running.set()
+            return here()
+        during, _, _ = yield planner._Work(beside, short=True)
+        return alone, during
+
+    def long_work():
+        value, error, _ = yield planner._Work(lambda: other_running.wait(timeout=30))
+        return value
+
+    class Fake:
+        def __init__(self, run):
+            self.run = run
+
+    assert planner._plan_together([Fake(checks), Fake(long_work)], None, {}) == \
+        [(True, False), True]
+
+
 def test_a_retry_whose_leg_problem_was_solved_before_reuses_its_profile(monkeypatch):
     # In the dense 16-robot fleet robot4's first attempts fail the check; two of its
     # retries (slow-down fronts) trace paths in the same free runs, so their corridors

@@ -162,10 +162,13 @@ class _Work:
     :func:`_plan_together` runs the work of robots planned side by side on threads, beside
     each other and beside the planning thread: it is numpy, scipy and Clarabel (which
     leaves the GIL while it factors and solves), never Taichi, whose kernels run on the
-    thread that plans.
+    thread that plans. ``short`` work (a check: numpy under the GIL) runs on the planning
+    thread when no other work is running: a thread would add its hand-off and the GIL's
+    switching, with no solve to overlap it with.
     """
 
     run: Callable[[], Any]
+    short: bool = False
 
 
 _Planning = Generator[_Front | _Work, Any, tuple[ObjectPlan, tuple["Leg", ...]]]
@@ -289,12 +292,13 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
     """Run independent planners side by side.
 
     A planner's work (:class:`_Work`: a profile stage, a check) goes to one of Taichi's
-    thread count of threads as soon as the planner asks for it, and the planner goes on
-    as soon as it is done, while this thread advances the others (their grids and
-    reachability: Taichi's). Once no work runs and no planner can go on without a front,
-    the fronts asked for are solved in one :func:`tigrid.planning.eikonal.solve_many`:
-    every waiting planner's next front, whatever the threads' timing. Each planner gets
-    what it would alone, in the same order: the plans are the same.
+    thread count of threads as soon as the planner asks for it (a check only while other
+    work runs; else it runs here), and the planner goes on as soon as it is done, while this
+    thread advances the others (their grids and reachability: Taichi's). Once no work runs
+    and no planner can go on without a front, the fronts asked for are solved in one
+    :func:`tigrid.planning.eikonal.solve_many`: every waiting planner's next front, whatever
+    the threads' timing. Each planner gets what it would alone, in the same order: the plans
+    are the same.
     """
     runs = [planner.run() for planner in planners]
     results: list = [None] * len(runs)
@@ -320,7 +324,7 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
                     continue
                 if not isinstance(need, _Work):
                     fronts[k] = need
-                elif pool is None:
+                elif pool is None or (need.short and not running):
                     ready.append((k, _timed(need.run)))
                 else:
                     running[pool.submit(_timed, need.run)] = k
@@ -701,7 +705,7 @@ class _ObjectPlanner:
         the first collision with ``first_collision``: the clearance is the minimum only
         when there is none), as work (numpy alone) that may run beside other planners'."""
         checked, error, elapsed = yield _Work(functools.partial(self._checked, profile,
-                                                                first_collision))
+                                                                first_collision), short=True)
         self.timings["verify_s"] += elapsed
         if error is not None:
             raise error
