@@ -68,7 +68,7 @@ JOURNAL = "tasks.jsonl"
 # A Dask task plans a chunk of tasks, one after the other (run_tasks): the engine's own CPU
 # per Dask task (about 6 ms in the batch process and 6 ms in the worker, on the cores the
 # planning uses) is paid once per chunk. A chunk holds about CHUNK_S seconds of planning
-# at the median task time so far, at most CHUNK_MAX tasks (see _chunk_size).
+# at the median of the last 256 task times, at most CHUNK_MAX tasks (see _chunk_size).
 CHUNK_S = 0.3
 CHUNK_MAX = 8
 
@@ -575,11 +575,12 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
               progress: TextIO | None = None, command: str = "") -> BatchResult:
     """Run ``tasks`` on ``client``'s cluster, skipping those ``out_dir`` already holds.
 
-    The tasks go to the cluster in chunks (one Dask task each, :func:`run_tasks`), sized
-    by :func:`_chunk_size` as task times come in, twice the workers' count of them in
-    flight. A chunk's tasks that a timeout stopped run again in later chunks; when a
-    chunk of several tasks kills its workers (Dask's ``KilledWorker``), each of its tasks
-    runs again alone, so only the one that kills is recorded as failed.
+    The tasks go to the cluster in chunks (one Dask task each, :func:`run_tasks`), sized by
+    :func:`_chunk_size` as task times come in, more than twice the workers' threads of them
+    in flight (Dask holds the extra ones on its scheduler). A chunk's tasks that a timeout
+    stopped run again in later chunks; when a chunk of several tasks kills its workers
+    (Dask's ``KilledWorker``), each of its tasks runs again alone, so only the one that
+    kills is recorded as failed.
 
     Every finished task is journalled as soon as its chunk returns; on return (also
     after Ctrl-C, which cancels what is left and sets ``interrupted``) the result files
