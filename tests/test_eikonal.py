@@ -203,6 +203,29 @@ def test_relax_is_bitwise_repeatable_and_schedule_independent(monkeypatch, shape
         np.testing.assert_array_equal(T, results["serial"], err_msg=name)
 
 
+
+@pytest.mark.parametrize("tile", [1, 3, 6])
+def test_relax_gives_the_same_bits_whatever_the_tile(monkeypatch, tile):
+    # Tiles narrower than a strip of rows relaxed together, or with rows left over after
+    # the strips, still relax every cell after its upstream neighbours and before its
+    # downstream ones: the serial sweep's exact bits, on ragged edge tiles too (WIDE).
+    from tigrid import runtime
+    from tigrid.planning.eikonal import relax
+    from tigrid.planning.eikonal._common import prepare
+
+    runtime.ensure_init()
+    speed, source = random_map(WIDE, 11, varying=True)
+    problem = prepare(speed, source, (0.7, 1.1))
+    reference = relax.RelaxSolver(WIDE)
+    reference.solve(problem)
+    inst = relax.RelaxSolver(WIDE, tile=tile)
+    inst.solve(problem)
+    np.testing.assert_array_equal(inst.result(), reference.result())
+    monkeypatch.setattr(relax, "MIN_PARALLEL_TILES", 1)  # the multi-worker ready queue
+    inst.solve(problem)
+    np.testing.assert_array_equal(inst.result(), reference.result())
+
+
 _THREADS_SCRIPT = """
 import hashlib, json, sys
 import numpy as np
@@ -314,12 +337,26 @@ GOOD = np.ones((5, 6))
         (dict(speed=np.where(np.eye(5, 6) > 0, 0.0, 1.0), source=np.eye(5, 6) > 0),
          r"source mask includes a forbidden cell \(speed 0\) at \(0, 0\)"),
         (dict(solver="dijkstra"), r"solver must be one of 'relax', 'fmm', got 'dijkstra'"),
+        (dict(out=[[0.0] * 6] * 5), r"out must be a numpy array, got list"),
+        (dict(out=np.empty((5, 5))),
+         r"out must be a float64 array of shape \(5, 6\), got float64 \(5, 5\)"),
+        (dict(out=np.empty((5, 6), np.float32)), r"got float32 \(5, 6\)"),
+        (dict(out=np.empty((6, 5)).T), r"out must be C-contiguous and writeable"),
     ],
 )
 def test_invalid_arguments_raise_value_error_naming_them(kwargs, match):
     args = dict(speed=GOOD, source=(1, 1), spacing=(1.0, 1.0), solver="relax") | kwargs
     with pytest.raises(ValueError, match=match):
         solve(args.pop("speed"), args.pop("source"), args.pop("spacing"), **args)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_out_receives_the_arrival_times(solver):
+    speed, source = random_map(WIDE, 5, varying=True)
+    out = np.full(WIDE, -1.0)
+    T = solve(speed, source, (0.7, 1.1), solver=solver, out=out)
+    assert T is out
+    np.testing.assert_array_equal(out, solve(speed, source, (0.7, 1.1), solver=solver))
 
 
 @pytest.mark.parametrize("solver", SOLVERS)

@@ -189,6 +189,26 @@ def test_cases_run_serial_solvers_once_per_size():
         plan_cases(["random"], [2], ["relax"], [1], 1)
 
 
+def test_cases_of_one_grid_and_size_take_turns(study):
+    # Round k of every case of a size comes before round k + 1 of any: the solves that
+    # the ratios compare were made side by side.
+    _, runs, _, _ = study
+    for size in SIZES:
+        rows = [r for r in runs if int(r["size"]) == size]
+        assert [int(r["repeat"]) for r in rows] == sorted(int(r["repeat"]) for r in rows)
+        first = [(r["solver"], r["threads"]) for r in rows if r["repeat"] == "0"]
+        assert len(first) == CASES_PER_SIZE
+        assert [(r["solver"], r["threads"]) for r in rows] == first * REPEATS
+
+
+def test_a_worker_that_fails_says_which_case_and_why():
+    from tigrid.study.harness import Case, run_cases
+
+    with pytest.raises(RuntimeError, match=r"worker for relax on nowhere at size 8 with 1 "
+                                           r"thread\(s\) failed \(exit 1\): .*nowhere"):
+        run_cases([Case("nowhere", 8, "relax", 1, 1)])
+
+
 def test_bench_eikonal_rows_and_csv(tmp_path, capsys):
     out = tmp_path / "bench.csv"
     assert main(["bench", "eikonal", "--sizes", "32", "--repeats", "2", "--grid", "random",

@@ -5,9 +5,10 @@ A :class:`Case` is one solver on one grid at one thread count. Every case runs i
 worker process (``python -m tigrid.study.harness --worker CASE``) with ``TIGRID_THREADS``
 set, because Taichi fixes its thread count at ``ti.init``. The worker builds the grid,
 initialises Taichi, solves once untimed (JIT compilation or an offline-cache load, field
-allocation) and then times ``repeats`` solves: one row of :data:`RUN_COLUMNS` each.
-Serial solvers (fmm, scikit-fmm) ignore the thread count, so :func:`plan_cases` runs them
-once per size at one thread.
+allocation) and then times one solve each time it is asked: one row of
+:data:`RUN_COLUMNS` each. The cases of one grid and size take turns, one solve each per
+round (:func:`run_cases`). Serial solvers (fmm, scikit-fmm) ignore the thread count, so
+:func:`plan_cases` runs them once per size at one thread.
 
 Grids, the same picture at every size N (N x N nodes):
 
@@ -22,15 +23,19 @@ Benchmarks are scripts: nothing here asserts on timing.
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
 import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import pandas as pd
@@ -152,8 +157,10 @@ def _skfmm(speed, source, spacing) -> Callable[[], tuple[np.ndarray, int | None]
     return run
 
 
-def run_worker(case: Case) -> list[dict]:
-    """Time one case in this process: build, init, one untimed solve, ``repeats`` solves."""
+def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
+    """The worker: build the grid, initialise Taichi, solve once untimed, write
+    ``{"ready": true}``; then one timed solve per line read from ``requests``, its row
+    of :data:`RUN_COLUMNS` written to ``replies`` as one line of JSON, until end of file."""
     clock = time.perf_counter()
     speed, source, spacing = build_grid(case.grid, case.size)
     build_s = time.perf_counter() - clock
@@ -169,62 +176,121 @@ def run_worker(case: Case) -> list[dict]:
         init_s = time.perf_counter() - clock
         backend = runtime.settings()["backend"]
 
+        # Every solve writes into the same array, as a caller that solves a grid again
+        # and again would (``out=``): a fresh one above 32 MB costs a page fault per 4 kB
+        # page, which on this kind of machine varies several-fold from call to call.
+        out = np.empty(speed.shape)
+
         def solve():
             T, info = eikonal_solve(speed, source, spacing, solver=case.solver,
-                                    return_info=True, exact_shape=True)
+                                    return_info=True, exact_shape=True, out=out)
             return T, info["iterations"]
 
     clock = time.perf_counter()
     solve()
     warmup_s = time.perf_counter() - clock
-    rows = []
-    for repeat in range(case.repeats):
+    print(json.dumps({"ready": True}), file=replies, flush=True)
+    for repeat, _ in enumerate(requests):
         clock = time.perf_counter()
         T, iterations = solve()
         seconds = time.perf_counter() - clock
         finite = np.isfinite(T)
-        rows.append({
+        print(json.dumps({
             "grid": case.grid, "size": case.size, "n_s": speed.shape[0], "n_t": speed.shape[1],
             "cells": int(speed.size), "solver": case.solver, "threads": case.threads,
             "repeat": repeat, "seconds": seconds, "iterations": iterations,
             "reached": int(finite.sum()), "t_max": float(T[finite].max()) if finite.any() else 0.0,
             "warmup_s": warmup_s, "init_s": init_s, "build_s": build_s, "backend": backend,
-        })
-    return rows
+        }), file=replies, flush=True)
 
 
 # -- the runner --------------------------------------------------------------------------------
 
 
-def run_case(case: Case, timeout: float | None = None) -> list[dict]:
-    """Run ``case`` in a fresh worker process with ``TIGRID_THREADS`` set."""
-    env = dict(os.environ, TIGRID_THREADS=str(case.threads))
-    # The worker imports this very package, also when it is not installed.
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    proc = subprocess.run([sys.executable, "-m", "tigrid.study.harness", "--worker",
-                           json.dumps(asdict(case))], env=env, capture_output=True, text=True,
-                          timeout=timeout)
-    if proc.returncode != 0:
-        tail = " ".join(proc.stderr.strip().splitlines()[-3:])
-        raise RuntimeError(f"worker for {case.solver} on {case.grid} at size {case.size} with "
-                           f"{case.threads} thread(s) failed (exit {proc.returncode}): {tail}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+class _Worker:
+    """A worker process for ``case`` (``TIGRID_THREADS`` set), ready once entered."""
+
+    def __init__(self, case: Case):
+        self.case = case
+
+    def __enter__(self) -> _Worker:
+        env = dict(os.environ, TIGRID_THREADS=str(self.case.threads))
+        # The worker imports this very package, also when it is not installed.
+        root = str(Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        self._stderr = tempfile.TemporaryFile("w+")
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "tigrid.study.harness", "--worker",
+             json.dumps(asdict(self.case))], env=env, stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE, stderr=self._stderr, text=True, bufsize=1)
+        try:
+            self._reply()  # {"ready": true}
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def solve(self) -> dict:
+        """One timed solve: its row."""
+        self._proc.stdin.write("solve\n")
+        self._proc.stdin.flush()
+        return self._reply()
+
+    def _reply(self) -> dict:
+        line = self._proc.stdout.readline()
+        if not line:
+            code = self._proc.wait()
+            self._stderr.seek(0)
+            tail = " ".join(self._stderr.read().strip().splitlines()[-3:])
+            case = self.case
+            raise RuntimeError(f"worker for {case.solver} on {case.grid} at size {case.size} "
+                               f"with {case.threads} thread(s) failed (exit {code}): {tail}")
+        return json.loads(line)
+
+    def __exit__(self, *exc) -> None:
+        self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        self._proc.stdout.close()
+        self._stderr.close()
 
 
 def run_cases(cases: list[Case], progress: Callable[[int, int, str], None] | None = None
               ) -> pd.DataFrame:
-    """Run every case; one row per timed solve (:data:`RUN_COLUMNS`).
+    """Run every case, each in its own worker process; one row per timed solve
+    (:data:`RUN_COLUMNS`).
 
-    ``progress(done, total, label)`` is called before each case and once at the end.
-    ``iterations`` is an integer column, empty for scikit-fmm (which does not count).
+    The cases of one grid and size take turns: their workers start and warm up one after
+    the other, then solve one at a time, round after round, each idle while another
+    solves. A slow phase of a shared machine then falls on all of them alike, instead of
+    on whichever case ran at the time, and their ratios (threads against one thread,
+    solver against solver) compare solves made side by side.
+
+    ``progress(done, total, label)`` is called before each worker's warm-up and each round,
+    and once at the end. ``iterations`` is an integer column, empty for scikit-fmm (which
+    does not count).
     """
     rows = []
-    for i, case in enumerate(cases):
-        if progress:
-            progress(i, len(cases), f"{case.grid} {case.solver} {case.size}^2, "
-                                    f"{case.threads} thread(s)")
-        rows += run_case(case)
+    done = 0
+    for (grid, size), group in itertools.groupby(cases, key=lambda c: (c.grid, c.size)):
+        group = list(group)
+        with contextlib.ExitStack() as stack:
+            workers = []
+            for case in group:
+                if progress:
+                    progress(done, len(cases), f"{grid} {case.solver} {size}^2 "
+                                               f"{case.threads} thr.: warm-up")
+                workers.append(stack.enter_context(_Worker(case)))
+            rounds = max(case.repeats for case in group)
+            for k in range(rounds):
+                if progress:
+                    progress(done, len(cases), f"{grid} {size}^2: round {k + 1}/{rounds}, "
+                                               f"{len(group)} cases")
+                rows += [worker.solve() for worker in workers if k < worker.case.repeats]
+        done += len(group)
     if progress:
         progress(len(cases), len(cases), "done")
     runs = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
@@ -374,9 +440,13 @@ def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
 
 
 def floor_line(floor: pd.DataFrame) -> str:
-    """The memory floor in one line: bandwidth and ns per cell per sweep, by threads."""
+    """The memory floor in one line: bandwidth and ns per cell per sweep, by threads, and
+    the bandwidth's gain over the fewest threads (what a solve bound by memory can gain)."""
+    first = floor.iloc[0]
     parts = [f"{r.threads} thread(s) {r.gb_per_s:.1f} GB/s = "
-             f"{r.floor_ns_per_cell_sweep:.2f} ns/cell/sweep" for r in floor.itertuples()]
+             f"{r.floor_ns_per_cell_sweep:.2f} ns/cell/sweep"
+             + (f" ({r.gb_per_s / first.gb_per_s:.2f}x {int(first.threads)} thread(s))"
+                if r.threads != first.threads else "") for r in floor.itertuples()]
     return (f"memory floor (STREAM triad, {TRIAD_ELEMENTS} float64, "
             f"{RELAX_BYTES_PER_CELL} B per relaxed cell): " + "; ".join(parts))
 
@@ -391,7 +461,11 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m tigrid.study.harness --worker CASE_JSON "
               "(use `tigrid bench` or `tigrid scale`)", file=sys.stderr)
         return 2
-    print(json.dumps(run_worker(Case(**json.loads(argv[1])))))
+    # Replies go to the real stdout; anything else printed (Taichi's own lines) to stderr.
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), "w", buffering=1)
+    sys.stdout.flush()
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
+    serve(Case(**json.loads(argv[1])), sys.stdin, replies)
     return 0
 
 

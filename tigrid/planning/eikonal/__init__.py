@@ -65,7 +65,7 @@ def padded_shape(shape: tuple[int, int]) -> tuple[int, int]:
 
 
 def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False,
-          exact_shape=False):
+          exact_shape=False, out=None):
     """Arrival time of the front started at ``source``.
 
     Parameters
@@ -88,19 +88,26 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         for every new field shape (about a second), and the planner's grids come in
         many shapes. Padding changes no value (a forbidden cell is what the edge of the
         grid already is). Benchmarks time the exact shape.
+    out : (n, m) float64 ndarray, optional
+        Where to write ``T`` (C-contiguous, writeable), as numpy's ``out=``: for callers
+        that solve grids of one shape again and again. A fresh array otherwise; one of
+        more than 32 MB (2048 x 2048 cells) comes straight from the operating system,
+        whose first touch of every page costs up to a third of a relax solve here.
 
     Returns
     -------
     T : (n, m) float64 ndarray
         Arrival time (in the units of spacing / speed); 0 on the sources, ``inf`` on
-        forbidden cells and wherever the front never arrives.
+        forbidden cells and wherever the front never arrives. ``out`` when given.
     """
     from tigrid.planning.eikonal._common import prepare
 
     name = _solver_name(solver)
     problem = prepare(speed, source, spacing)
+    if out is not None:
+        _check_out(out, problem.shape)
     start = time.perf_counter()
-    T, iterations, solved_shape = _solve_prepared(name, problem, exact_shape)
+    T, iterations, solved_shape = _solve_prepared(name, problem, exact_shape, out)
     if not return_info:
         return T
     info = {
@@ -210,14 +217,25 @@ def _packs(prepared):
     return pack_shapes([p.shape for p in prepared], [(p.hx, p.hy) for p in prepared])
 
 
-def _solve_prepared(name: str, problem, exact_shape: bool = False):
+def _check_out(out, shape: tuple[int, int]) -> None:
+    if not isinstance(out, np.ndarray):
+        raise ValueError(f"out must be a numpy array, got {type(out).__name__}")
+    if out.shape != shape or out.dtype != np.float64:
+        raise ValueError(f"out must be a float64 array of shape {shape}, got {out.dtype} "
+                         f"{out.shape}")
+    if not (out.flags.c_contiguous and out.flags.writeable):
+        raise ValueError("out must be C-contiguous and writeable")
+
+
+def _solve_prepared(name: str, problem, exact_shape: bool = False,
+                    out: np.ndarray | None = None):
     """:func:`solve` of a validated problem: (T, iterations, the shape solved on)."""
     shape = problem.shape
     # On a padded grid the problem fills the low corner; the rest is forbidden.
     solved = shape if exact_shape else padded_shape(shape)
     inst = _instance(name, solved)
     iterations = inst.solve(problem)
-    return inst.result(np.empty(shape)), iterations, solved
+    return inst.result(np.empty(shape) if out is None else out), iterations, solved
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:

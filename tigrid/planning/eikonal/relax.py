@@ -15,19 +15,23 @@ finished) from a shared queue, relaxes their tiles in sweep order, and releases 
 downstream block whose last upstream block that was. A worker never holds a block it
 cannot start, so a worker that the OS deschedules (a busy machine) stalls only what is
 downstream of its block. Small grids (``MIN_PARALLEL_TILES``) run one worker in plain
-wavefront order. Inside a tile the cells are visited by anti-diagonals too: independent
-updates for the CPU to overlap (a row-by-row chain is latency bound on the sqrt).
+wavefront order. Inside a tile the rows go four at a time, each a column behind the one
+before: four independent updates per step for the CPU to overlap (one row alone is a
+chain, latency bound on the square root), whose upstream values are the ones just
+computed, kept in registers (see :meth:`RelaxSolver._relax_strip`).
 
 Measured alternatives (2048^2, 2 cores): one launch per tile-anti-diagonal, ~10 ms of
 launches per sweep; one launch per sweep with tiles handed out by Taichi's range-for,
 serial (it gives each thread one contiguous half of the range); tiles claimed in a
 fixed order with a spin-wait on their upstream tiles, 2-3x slower than one thread
 whenever another process holds a core; row-major order inside a tile, 1.5-3x slower;
+cell anti-diagonals inside a tile (independent too, but every cell loads its four
+neighbours and itself), 1.3-1.5x slower on a full sweep, 1.2-1.6x on whole solves;
 a branch per changed cell testing the tile's four edges, 1.1-1.2x slower than the two
 change masks; T and h interleaved in one array (half the pages a tile touches), 1.1x
-slower at 4096^2; 64 x 64 tiles, 1.2x slower. One full sweep costs about 9-13 ns per
-cell and thread here (every cell changed; 2048^2 and 4096^2): the dependent chain of
-loads, square root and selects, not memory (the same at 512^2, in cache).
+slower at 4096^2; 64 x 64 tiles, 1.2x slower. One full sweep (every tile relaxed, one
+thread) costs 6.4-8.6 ns per cell here at 512^2, 2048^2 and 4096^2 alike: compute, not
+memory (512^2 fits in the cache).
 
 Determinism. Whatever the thread count or timing, when a cell is updated its upstream
 neighbours hold this sweep's values and its downstream neighbours last sweep's: the
@@ -65,6 +69,10 @@ CHUNK = 512
 # Below this many tiles (about 1250 x 1250 cells) the parallel launch, the queue and the
 # serial parts of a solve eat the gain (measured: none up to 1024 x 1024): one worker.
 MIN_PARALLEL_TILES = 1500
+# Rows of a tile relaxed side by side (see RelaxSolver._relax_strip). Measured at 2048^2,
+# one thread, whole solves against cell anti-diagonals: 2 rows 1.1-1.3x, 4 rows 1.4-1.6x,
+# 8 rows 1.2-1.6x faster.
+STRIP = 4
 # Sweep directions (row step, column step), cycled.
 DIRECTIONS = ((1, 1), (-1, 1), (-1, -1), (1, -1))
 
@@ -122,10 +130,10 @@ class RelaxSolver(GridSolver):
         """Gauss-Seidel over tile (I, J) in the sweep order; returns change flags:
         1 any change, 2/4 its low/high row edge changed, 8/16 its low/high column edge.
 
-        Branch-free per cell: the minimum is always stored, and a change sets the bit of
-        its row and of its column (in sweep order) in two masks that give the edge flags
-        at the end (measured at 2048^2, one full sweep: 1.1-1.2x faster than a branch per
-        cell testing the four edges).
+        The rows go in strips of ``STRIP`` (:meth:`_relax_strip`), the last few one by
+        one. A change sets the bit of its row and of its column (in sweep order) in two
+        masks that give the edge flags at the end (measured at 2048^2, one full sweep:
+        1.1-1.2x faster than a branch per cell testing the four edges).
         """
         B = ti.static(self.tile)
         i_lo = 1 + I * B
@@ -136,24 +144,72 @@ class RelaxSolver(GridSolver):
         j0 = ti.select(sj > 0, j_lo, j_lo + bj - 1)
         rows = ti.u32(0)  # bit k: row i0 + si k changed
         cols = ti.u32(0)  # bit l: column j0 + sj l changed
-        for d in range(bi + bj - 1):  # cell anti-diagonals: no dependency within one
-            for k in range(ti.max(0, d - bj + 1), ti.min(d, bi - 1) + 1):
-                i = i0 + si * k
-                j = j0 + sj * (d - k)
-                a = smaller(self.T[i - 1, j], self.T[i + 1, j])
-                b = smaller(self.T[i, j - 1], self.T[i, j + 1])
-                t = godunov_update(a, b, self.h[i, j], hx, hy, s, c1, c2)
-                old = self.T[i, j]
-                changed = ti.u32(t < old)
-                self.T[i, j] = smaller(t, old)
-                rows |= changed << ti.u32(k)
-                cols |= changed << ti.u32(d - k)
+        strips = bi // STRIP
+        for k in range(strips):
+            r, c = self._relax_strip(STRIP, k * STRIP, i0, j0, bj, si, sj, hx, hy, s, c1, c2)
+            rows |= r
+            cols |= c
+        for k in range(strips * STRIP, bi):
+            r, c = self._relax_strip(1, k, i0, j0, bj, si, sj, hx, hy, s, c1, c2)
+            rows |= r
+            cols |= c
         first_i, last_i = rows & 1, (rows >> ti.u32(bi - 1)) & 1
         first_j, last_j = cols & 1, (cols >> ti.u32(bj - 1)) & 1
         flags = ti.u32(rows != 0)
         flags |= ti.select(si > 0, first_i, last_i) << 1 | ti.select(si > 0, last_i, first_i) << 2
         flags |= ti.select(sj > 0, first_j, last_j) << 3 | ti.select(sj > 0, last_j, first_j) << 4
         return ti.i32(flags)
+
+    @ti.func
+    def _relax_strip(self, rows_: ti.template(), k0, i0, j0, bj, si, sj, hx, hy, s, c1, c2):
+        """Rows ``k0 .. k0 + rows_ - 1`` of a tile (sweep order, ``bj`` columns), each row
+        one column behind the row before it: step ``t`` updates cell ``(k0 + r, t - r)`` of
+        every row ``r``. Returns the changed-row and changed-column masks.
+
+        The cells of one step are independent (their upstream cells were updated in
+        earlier steps), and each cell's upstream values are the new values just computed,
+        its row's and the row before's, kept in registers; its old value and the one
+        below it were loaded a step before, as the row's and the next row's right-hand
+        neighbour. A cell loads its right-hand neighbour and its slowness (the strip's
+        first row also the value above, its last the value below), instead of all four
+        neighbours and its own value.
+        """
+        left = ti.Vector([0.0] * rows_, dt=ti.f64)  # row r: the new value left of its next cell
+        here = ti.Vector([0.0] * rows_, dt=ti.f64)  # row r: the old value of its next cell
+        for r in ti.static(range(rows_)):
+            left[r] = self.T[i0 + si * (k0 + r), j0 - sj]
+            here[r] = self.T[i0 + si * (k0 + r), j0]
+        rows = ti.u32(0)
+        cols = ti.u32(0)
+        for t in range(bj + rows_ - 1):
+            # Last row first: a row reads the row below's right-hand value of this step
+            # and the row above's new value of the previous step.
+            for q in ti.static(range(rows_)):
+                r = ti.static(rows_ - 1 - q)
+                l = t - r
+                if 0 <= l < bj:  # the strip's ragged ends
+                    i = i0 + si * (k0 + r)
+                    j = j0 + sj * l
+                    up = left[0]  # (its type; overwritten)
+                    if ti.static(r == 0):
+                        up = self.T[i - si, j]
+                    else:
+                        up = left[r - 1]
+                    down = here[0]
+                    if ti.static(r == rows_ - 1):
+                        down = self.T[i + si, j]
+                    else:
+                        down = here[r + 1]
+                    right = self.T[i, j + sj]
+                    t_new = godunov_update(smaller(up, down), smaller(left[r], right),
+                                           self.h[i, j], hx, hy, s, c1, c2)
+                    changed = ti.u32(t_new < here[r])
+                    left[r] = smaller(t_new, here[r])
+                    self.T[i, j] = left[r]
+                    here[r] = right
+                    rows |= changed << ti.u32(k0 + r)
+                    cols |= changed << ti.u32(l)
+        return rows, cols
 
     @ti.func
     def _physical(self, Ip, Jp, si, sj):
