@@ -8,6 +8,7 @@ workers cannot import this test module.
 
 from __future__ import annotations
 
+import _thread
 import json
 import os
 import re
@@ -407,12 +408,54 @@ def test_a_task_reaching_a_worker_stuck_on_a_timed_out_one_does_not_plan(monkeyp
     assert waits == [batch._STUCK_WAIT] and planned == []
 
 
-def test_a_batch_of_short_tasks_runs_in_chunks(client, tmp_path):
+def test_a_batch_of_short_tasks_runs_in_chunks(client, tmp_path, monkeypatch):
+    # Short whatever the machine's speed: fresh or busy workers take longer per task.
+    monkeypatch.setattr(batch, "CHUNK_S", 5.0)
     files = [_copy(tmp_path, f"c{i}") for i in range(24)]
     result = batch.run_batch(batch.expand(files, []), tmp_path / "out", client)
     assert (result.ran, result.failed) == (24, 0)
     assert result.chunks < 24
     assert len(batch.Journal(tmp_path / "out").read()) == 24
+
+
+def _slow(marks: str):
+    """A planning function that takes half a second and then leaves a mark per task."""
+
+    def plan(scenario):
+        time.sleep(0.5)
+        (Path(marks) / scenario.name).touch()
+        return batch.plan_scenario(scenario)
+
+    return plan
+
+
+def test_ctrl_c_keeps_what_a_running_chunk_finished(client, tmp_path, monkeypatch):
+    # One chunk of six slow tasks; Ctrl-C once its first task is done. The chunk ends
+    # after the task it is running, and the tasks it finished are journalled and written
+    # (before, a chunk's results came only with the whole chunk, and Ctrl-C lost them).
+    monkeypatch.setattr(batch, "_chunk_size", lambda times, left, workers: 6)
+    files = [_copy(tmp_path, f"s{i}") for i in range(6)]
+    marks = tmp_path / "marks"
+    marks.mkdir()
+
+    def ctrl_c():
+        deadline = time.monotonic() + 60
+        while not any(marks.iterdir()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        _thread.interrupt_main()
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=ctrl_c, daemon=True).start()
+        result = batch.run_batch(batch.expand(files, []), tmp_path / "out", client,
+                                 plan=_slow(str(marks)))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    finished = batch.Journal(tmp_path / "out").read()
+    assert result.interrupted
+    assert 1 <= len(finished) < 6, len(finished)
+    assert all(record["ok"] for record in finished.values())
+    assert set(pd.read_csv(tmp_path / "out" / "results.csv")["task"]) == set(finished)
 
 
 def test_faults_are_recorded_and_the_rest_complete(client, tmp_path, monkeypatch):

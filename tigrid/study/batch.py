@@ -34,6 +34,7 @@ import signal
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +72,9 @@ JOURNAL = "tasks.jsonl"
 # at the median of the last 256 task times, at most CHUNK_MAX tasks (see _chunk_size).
 CHUNK_S = 0.3
 CHUNK_MAX = 8
+# After Ctrl-C the chunks running end after their current task, and the batch waits this
+# many seconds at most for them (a second Ctrl-C ends the wait): what they finished is kept.
+DRAIN_S = 10.0
 
 log = logging.getLogger(__name__)
 
@@ -169,6 +173,8 @@ _PLANNER_THREAD: concurrent.futures.ThreadPoolExecutor | None = None
 # task, and the worker is about to be restarted (see run_task).
 _STUCK = threading.Event()
 _STUCK_WAIT = 60.0
+# Batches interrupted by Ctrl-C, on this worker (see _stop_chunks).
+_STOPPED: set[str] = set()
 
 
 def _planner_thread() -> concurrent.futures.ThreadPoolExecutor:
@@ -239,16 +245,25 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
 
 
 def run_tasks(tasks: Sequence[Task], timeout: float | None = None, keep_plan: bool = False,
-              plan: Callable[[Scenario], Plan] | None = None) -> list[dict]:
+              plan: Callable[[Scenario], Plan] | None = None, batch: str = "") -> list[dict]:
     """:func:`run_task` for each of ``tasks`` in turn (one Dask task, a chunk): their
-    records. A task that times out ends the chunk (its worker must be restarted): the
-    tasks after it are not run and get no record."""
+    records. A task that times out ends the chunk (its worker must be restarted), and so
+    does a Ctrl-C of the ``batch`` (:func:`_stop_chunks`) before the next task: the tasks
+    after it are not run and get no record."""
     records = []
     for task in tasks:
+        if batch in _STOPPED:
+            break
         records.append(run_task(task, timeout, keep_plan, plan))
         if records[-1]["restart"]:
             break
     return records
+
+
+def _stop_chunks(batch: str) -> None:
+    """Run on every worker (``Client.run``) after a Ctrl-C of ``batch``: its chunks end
+    before their next task, so the batch gets the tasks they finished."""
+    _STOPPED.add(batch)
 
 
 def plan_scenario(scenario: Scenario) -> Plan:
@@ -582,9 +597,11 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     (Dask's ``KilledWorker``), each of its tasks runs again alone, so only the one that
     kills is recorded as failed.
 
-    Every finished task is journalled as soon as its chunk returns; on return (also
-    after Ctrl-C, which cancels what is left and sets ``interrupted``) the result files
-    are written from the journal for the tasks of this batch that finished.
+    Every finished task is journalled as soon as its chunk returns. A Ctrl-C sets
+    ``interrupted``: the chunks running end after their current task, the batch waits up
+    to :data:`DRAIN_S` seconds for them (a second Ctrl-C ends the wait) and journals what
+    they finished, and cancels the rest. On return the result files are written from the
+    journal for the tasks of this batch that finished.
 
     Parameters
     ----------
@@ -626,6 +643,7 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     done_futures = as_completed(with_results=True, raise_errors=False)
     preload = None
     stop = threading.Event()
+    key = uuid.uuid4().hex  # this batch, on the workers (see _stop_chunks)
 
     def submit() -> None:
         # More chunks in flight than twice the workers' threads: Dask then holds the
@@ -634,11 +652,51 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
         n = threads.count()
         while queue and len(running) <= 2 * n:
             chunk = queue.take(_chunk_size(queue.times, len(queue), n))
-            future = client.submit(run_tasks, chunk, timeout, keep_plans, plan,
+            future = client.submit(run_tasks, chunk, timeout, keep_plans, plan, key,
                                    key=f"tigrid-plan-{queue.submitted}-{chunk[0].id}",
                                    pure=False)
             running[future] = chunk
             done_futures.add(future)
+
+    def take(future, result) -> None:
+        """Journal a returned chunk's records; put back the tasks it did not run."""
+        nonlocal ran, failed
+        chunk = running.pop(future)
+        records = _records(future, result, chunk)
+        future.release()
+        if records is None:  # a chunk that killed workers: its tasks run alone
+            queue.put_back(chunk, alone=True)
+        else:
+            queue.put_back(chunk[len(records):])  # after a timeout
+        for record in records or ():
+            if record.pop("restart", False):  # in the background: it takes seconds
+                restarts.append(threading.Thread(
+                    target=_restart, args=(client, record["worker"]), daemon=True))
+                restarts[-1].start()
+            if keep_plans and record.get("plan"):
+                write_atomic(out / "plans" / f"{record['task']}.json", record["plan"])
+            journal.append(record)
+            if record["ok"]:
+                queue.times.append(record["task_s"])
+            ran += 1
+            failed += not record["ok"]
+            bar.update(ok=record["ok"])
+
+    def drain() -> None:
+        """After Ctrl-C: the chunks running end after their current task; what they
+        finish within DRAIN_S is journalled. A second Ctrl-C ends the wait."""
+        if progress is not None:
+            progress.write(f"\ninterrupted: keeping what the running tasks finish (up to "
+                           f"{DRAIN_S:g} s; Ctrl-C again to stop now)\n")
+            progress.flush()
+        try:
+            client.run(_stop_chunks, key, on_error="ignore")
+            for future, result in as_completed(list(running), with_results=True,
+                                               raise_errors=False, timeout=DRAIN_S):
+                take(future, result)
+        except (KeyboardInterrupt, TimeoutError):
+            pass
+        client.cancel([f for f in running if not f.done()])
 
     with _ctrl_c_kept(stop):
         try:
@@ -648,33 +706,13 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
                                            daemon=True)
                 preload.start()
             for future, result in done_futures:
-                chunk = running.pop(future)
-                records = _records(future, result, chunk)
-                future.release()
-                if records is None:  # a chunk that killed workers: its tasks run alone
-                    queue.put_back(chunk, alone=True)
-                else:
-                    queue.put_back(chunk[len(records):])  # after a timeout
-                for record in records or ():
-                    if record.pop("restart", False):  # in the background: it takes seconds
-                        restarts.append(threading.Thread(
-                            target=_restart, args=(client, record["worker"]), daemon=True))
-                        restarts[-1].start()
-                    if keep_plans and record.get("plan"):
-                        write_atomic(out / "plans" / f"{record['task']}.json",
-                                     record["plan"])
-                    journal.append(record)
-                    if record["ok"]:
-                        queue.times.append(record["task_s"])
-                    ran += 1
-                    failed += not record["ok"]
-                    bar.update(ok=record["ok"])
+                take(future, result)
                 if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
                     raise KeyboardInterrupt
                 submit()
         except KeyboardInterrupt:
             interrupted = True
-            client.cancel([f for f in running if not f.done()])
+            drain()
         finally:
             bar.close()
     tasks_s = time.perf_counter() - clock
