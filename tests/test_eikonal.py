@@ -4,6 +4,7 @@ Fields are cached by grid shape and every new shape costs a JIT, so the tests re
 few shapes (SHAPES below) wherever the shape itself is not what is tested.
 """
 
+import contextlib
 import json
 import os
 import subprocess
@@ -204,7 +205,7 @@ def test_relax_is_bitwise_repeatable_and_schedule_independent(monkeypatch, shape
 
 
 
-@pytest.mark.parametrize("tile", [1, 3, 6])
+@pytest.mark.parametrize("tile", [3, 6, 32])
 def test_relax_gives_the_same_bits_whatever_the_tile(monkeypatch, tile):
     # Tiles narrower than a strip of rows relaxed together, or with rows left over after
     # the strips, still relax every cell after its upstream neighbours and before its
@@ -216,14 +217,21 @@ def test_relax_gives_the_same_bits_whatever_the_tile(monkeypatch, tile):
     runtime.ensure_init()
     speed, source = random_map(WIDE, 11, varying=True)
     problem = prepare(speed, source, (0.7, 1.1))
-    reference = relax.RelaxSolver(WIDE)
-    reference.solve(problem)
+    cell_by_cell = relax.RelaxSolver(WIDE, tile=1)  # one cell a tile: plain Gauss-Seidel
     inst = relax.RelaxSolver(WIDE, tile=tile)
-    inst.solve(problem)
-    np.testing.assert_array_equal(inst.result(), reference.result())
+    # After every sweep, not only at the fixed point (which other visiting orders share).
+    for sweeps in (1, 2, 3):
+        for solver in (cell_by_cell, inst):
+            with contextlib.suppress(RuntimeError):  # not converged in that many sweeps
+                solver.solve(problem, max_sweeps=sweeps)
+        np.testing.assert_array_equal(inst.result(), cell_by_cell.result(), err_msg=sweeps)
+    sweeps = cell_by_cell.solve(problem)
+    assert sweeps > 3
+    assert inst.solve(problem) == sweeps
+    np.testing.assert_array_equal(inst.result(), cell_by_cell.result())
     monkeypatch.setattr(relax, "MIN_PARALLEL_TILES", 1)  # the multi-worker ready queue
-    inst.solve(problem)
-    np.testing.assert_array_equal(inst.result(), reference.result())
+    assert inst.solve(problem) == sweeps
+    np.testing.assert_array_equal(inst.result(), cell_by_cell.result())
 
 
 _THREADS_SCRIPT = """

@@ -202,11 +202,19 @@ def test_cases_of_one_grid_and_size_take_turns(study):
 
 
 def test_a_worker_that_fails_says_which_case_and_why():
-    from tigrid.study.harness import Case, run_cases
+    from tigrid.study.harness import Case, _Worker, run_cases
 
     with pytest.raises(RuntimeError, match=r"worker for relax on nowhere at size 8 with 1 "
                                            r"thread\(s\) failed \(exit 1\): .*nowhere"):
         run_cases([Case("nowhere", 8, "relax", 1, 1)])
+    # One that dies between two solves (the operating system's out-of-memory killer, say).
+    with _Worker(Case("random", 16, "fmm", 1, 2)) as worker:
+        assert worker.solve()["repeat"] == 0
+        worker._proc.kill()
+        worker._proc.wait()
+        with pytest.raises(RuntimeError, match=r"worker for fmm on random at size 16 with 1 "
+                                               r"thread\(s\) failed \(exit -9\)"):
+            worker.solve()
 
 
 def test_bench_eikonal_rows_and_csv(tmp_path, capsys):

@@ -8,7 +8,8 @@ sized by :func:`_chunk_size`), so that the engine's own cost is paid once per ch
 processes (or connects to a running scheduler) and gives every worker its share of the
 cores for Taichi, initialised once per process by a worker plugin. :func:`run_batch`
 submits the chunks, journals every finished task in ``DIR/tasks.jsonl`` as its chunk
-returns (so a rerun skips it, and Ctrl-C loses only the chunks still running) and writes
+returns (so a rerun skips it; after Ctrl-C the chunks running end after their current
+task and return what they finished) and writes
 the results (:data:`RESULT_COLUMNS`, Parquet and CSV), the summary by parameter
 combination (:data:`SUMMARY_COLUMNS`) and ``DIR/index.html``.
 
@@ -75,6 +76,8 @@ CHUNK_MAX = 8
 # After Ctrl-C the chunks running end after their current task, and the batch waits this
 # many seconds at most for them (a second Ctrl-C ends the wait): what they finished is kept.
 DRAIN_S = 10.0
+# How often the batch looks for returned chunks and a Ctrl-C (seconds).
+_POLL_S = 0.02
 
 log = logging.getLogger(__name__)
 
@@ -353,7 +356,8 @@ def _worker_plugin_class():
         ``per_host`` counts the worker processes on each host; a worker takes its host's
         cores / that count (at least 1), unless its environment sets ``TIGRID_THREADS``.
         ``local``: the workers of tigrid's own cluster, which leave Ctrl-C to the batch
-        (it cancels the tasks, writes what finished and stops them).
+        (it lets the running tasks finish, cancels the rest, writes what finished and stops
+        them).
         """
 
         name = "tigrid-taichi"
@@ -474,6 +478,20 @@ def _sigint_ignored() -> Iterator[None]:
         yield
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _ctrl_c_only_sets(event: threading.Event) -> Iterator[None]:
+    """Ctrl-C sets ``event`` and raises nothing (in the main thread; elsewhere no
+    KeyboardInterrupt arrives anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: event.set())
     try:
         yield
     finally:
@@ -684,19 +702,28 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
 
     def drain() -> None:
         """After Ctrl-C: the chunks running end after their current task; what they
-        finish within DRAIN_S is journalled. A second Ctrl-C ends the wait."""
-        if progress is not None:
-            progress.write(f"\ninterrupted: keeping what the running tasks finish (up to "
-                           f"{DRAIN_S:g} s; Ctrl-C again to stop now)\n")
-            progress.flush()
-        try:
-            client.run(_stop_chunks, key, on_error="ignore")
-            for future, result in as_completed(list(running), with_results=True,
-                                               raise_errors=False, timeout=DRAIN_S):
-                take(future, result)
-        except (KeyboardInterrupt, TimeoutError):
-            pass
-        client.cancel([f for f in running if not f.done()])
+        finish within DRAIN_S is journalled. A second Ctrl-C ends the wait; meanwhile
+        Ctrl-C only says so (it cannot cut a record's journalling short)."""
+        again = threading.Event()
+        with _ctrl_c_only_sets(again):
+            if progress is not None:
+                progress.write(f"\ninterrupted: keeping what the running tasks finish (up "
+                               f"to {DRAIN_S:g} s; Ctrl-C again to stop now)\n")
+                progress.flush()
+            # In the background: a worker that does not answer must not hold up the wait.
+            threading.Thread(target=client.run, args=(_stop_chunks, key),
+                             kwargs={"on_error": "ignore"}, daemon=True).start()
+            returned = as_completed(list(running), with_results=True, raise_errors=False)
+            deadline = time.monotonic() + DRAIN_S
+            while not returned.is_empty() and time.monotonic() < deadline \
+                    and not again.is_set():
+                if returned.has_ready():
+                    take(*next(returned))
+                else:
+                    time.sleep(_POLL_S)
+            while returned.has_ready():  # returned as the wait ended
+                take(*next(returned))
+            client.cancel([f for f in running if not f.done()])
 
     with _ctrl_c_kept(stop):
         try:
@@ -705,10 +732,13 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
                 preload = threading.Thread(target=_import_writer, name="tigrid-preload",
                                            daemon=True)
                 preload.start()
-            for future, result in done_futures:
-                take(future, result)
+            while not done_futures.is_empty():
                 if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
                     raise KeyboardInterrupt
+                if not done_futures.has_ready():
+                    time.sleep(_POLL_S)
+                    continue
+                take(*next(done_futures))
                 submit()
         except KeyboardInterrupt:
             interrupted = True

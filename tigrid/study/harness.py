@@ -177,7 +177,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
         backend = runtime.settings()["backend"]
 
         # Every solve writes into the same array, as a caller that solves a grid again
-        # and again would (``out=``): a fresh one above 32 MB costs a page fault per 4 kB
+        # and again would (``out=``): a fresh one of 32 MiB or more costs a page fault per 4 kB
         # page, which on this kind of machine varies several-fold from call to call.
         out = np.empty(speed.shape)
 
@@ -232,8 +232,9 @@ class _Worker:
 
     def solve(self) -> dict:
         """One timed solve: its row."""
-        self._proc.stdin.write("solve\n")
-        self._proc.stdin.flush()
+        with contextlib.suppress(BrokenPipeError):  # a dead worker: _reply says why
+            self._proc.stdin.write("solve\n")
+            self._proc.stdin.flush()
         return self._reply()
 
     def _reply(self) -> dict:
@@ -248,7 +249,8 @@ class _Worker:
         return json.loads(line)
 
     def __exit__(self, *exc) -> None:
-        self._proc.stdin.close()
+        with contextlib.suppress(BrokenPipeError):
+            self._proc.stdin.close()
         try:
             self._proc.wait(timeout=60)
         except subprocess.TimeoutExpired:
@@ -269,7 +271,9 @@ def run_cases(cases: list[Case], progress: Callable[[int, int, str], None] | Non
     on whichever case ran at the time, and their ratios (threads against one thread,
     solver against solver) compare solves made side by side.
 
-    ``progress(done, total, label)`` is called before each worker's warm-up and each round,
+    The cases of one grid and size take turns when they follow each other in ``cases``
+    (as :func:`plan_cases` orders them). ``progress(done, total, label)`` is called before
+    each worker's warm-up and each round,
     and once at the end. ``iterations`` is an integer column, empty for scikit-fmm (which
     does not count).
     """

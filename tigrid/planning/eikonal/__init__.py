@@ -91,7 +91,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     out : (n, m) float64 ndarray, optional
         Where to write ``T`` (C-contiguous, writeable), as numpy's ``out=``: for callers
         that solve grids of one shape again and again. A fresh array otherwise; one of
-        more than 32 MB (2048 x 2048 cells) comes straight from the operating system,
+        32 MiB or more (2048 x 2048 cells and up) comes straight from the operating system,
         whose first touch of every page costs up to a third of a relax solve here.
 
     Returns

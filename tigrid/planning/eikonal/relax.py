@@ -26,12 +26,12 @@ serial (it gives each thread one contiguous half of the range); tiles claimed in
 fixed order with a spin-wait on their upstream tiles, 2-3x slower than one thread
 whenever another process holds a core; row-major order inside a tile, 1.5-3x slower;
 cell anti-diagonals inside a tile (independent too, but every cell loads its four
-neighbours and itself), 1.3-1.5x slower on a full sweep, 1.2-1.6x on whole solves;
-a branch per changed cell testing the tile's four edges, 1.1-1.2x slower than the two
-change masks; T and h interleaved in one array (half the pages a tile touches), 1.1x
-slower at 4096^2; 64 x 64 tiles, 1.2x slower. One full sweep (every tile relaxed, one
-thread) costs 6.4-8.6 ns per cell here at 512^2, 2048^2 and 4096^2 alike: compute, not
-memory (512^2 fits in the cache).
+neighbours and itself), 1.3-1.5x slower on a full sweep, 1.2-1.6x on whole solves
+(512^2 to 2048^2); a branch per changed cell testing the tile's four edges, 1.1-1.2x
+slower than the two change masks; T and h interleaved in one array (half the pages a
+tile touches), 1.1x slower at 4096^2; 64 x 64 tiles, 1.2x slower. One full sweep (every
+tile relaxed, one thread) costs 6.4-8.6 ns per cell here at 512^2, 2048^2 and 4096^2
+alike: compute, not memory (512^2 fits in the cache).
 
 Determinism. Whatever the thread count or timing, when a cell is updated its upstream
 neighbours hold this sweep's values and its downstream neighbours last sweep's: the
