@@ -214,8 +214,7 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
     """
     plan = plan or plan_scenario
     worker = _worker_address()
-    record = {"task": task.id, "ok": False, "reason": None, "rows": [], "task_s": math.nan,
-              "worker": worker or f"pid {os.getpid()}", "restart": False, "plan": None}
+    record = _record(task, worker or f"pid {os.getpid()}")
     clock = time.perf_counter()
     if worker and _STUCK.is_set():
         # The planner thread still runs a task that timed out, and the batch is
@@ -245,6 +244,12 @@ def run_task(task: Task, timeout: float | None = None, keep_plan: bool = False,
         record["task_s"] = time.perf_counter() - clock
         record["rows"] = failed_rows(task, record["reason"], record["worker"], record["task_s"])
     return record
+
+
+def _record(task: Task, worker: str) -> dict:
+    """A task's journal record before anything is known of it: not ok, no rows."""
+    return {"task": task.id, "ok": False, "reason": None, "rows": [], "task_s": math.nan,
+            "worker": worker, "restart": False, "plan": None}
 
 
 def run_tasks(tasks: Sequence[Task], timeout: float | None = None, keep_plan: bool = False,
@@ -715,12 +720,9 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
                              kwargs={"on_error": "ignore"}, daemon=True).start()
             returned = as_completed(list(running), with_results=True, raise_errors=False)
             deadline = time.monotonic() + DRAIN_S
-            while not returned.is_empty() and time.monotonic() < deadline \
-                    and not again.is_set():
-                if returned.has_ready():
-                    take(*next(returned))
-                else:
-                    time.sleep(_POLL_S)
+            for done in _returned(returned, lambda: time.monotonic() < deadline
+                                  and not again.is_set()):
+                take(*done)
             while returned.has_ready():  # returned as the wait ended
                 take(*next(returned))
             client.cancel([f for f in running if not f.done()])
@@ -732,14 +734,11 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
                 preload = threading.Thread(target=_import_writer, name="tigrid-preload",
                                            daemon=True)
                 preload.start()
-            while not done_futures.is_empty():
-                if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
-                    raise KeyboardInterrupt
-                if not done_futures.has_ready():
-                    time.sleep(_POLL_S)
-                    continue
-                take(*next(done_futures))
+            for done in _returned(done_futures, lambda: not stop.is_set()):
+                take(*done)
                 submit()
+            if stop.is_set():  # a Ctrl-C whose KeyboardInterrupt was dropped
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
             interrupted = True
             drain()
@@ -757,6 +756,17 @@ def run_batch(tasks: Sequence[Task], out_dir: str | os.PathLike, client, *,
     return BatchResult(len(tasks), ran, len(tasks) - len(todo), failed,
                        time.perf_counter() - clock, tasks_s, interrupted, paths,
                        queue.submitted)
+
+
+def _returned(completed, going_on: Callable[[], bool]) -> Iterator[tuple[Any, Any]]:
+    """``(future, result)`` from ``completed`` (a ``distributed.as_completed`` with
+    results) as they come, until none is left or ``going_on()`` turns false; looked at
+    every :data:`_POLL_S` seconds."""
+    while not completed.is_empty() and going_on():
+        if completed.has_ready():
+            yield next(completed)
+        else:
+            time.sleep(_POLL_S)
 
 
 def _import_writer() -> None:
@@ -842,9 +852,8 @@ def _records(future, result, chunk: Sequence[Task]) -> list[dict] | None:
                   f"(KilledWorker)")
     else:  # an engine fault reported for this task
         reason = f"engine: {_one_line(exc)}"
-    return [{"task": task.id, "ok": False, "reason": reason,
-             "rows": failed_rows(task, reason, "", math.nan), "task_s": math.nan,
-             "worker": "", "restart": False, "plan": None} for task in chunk]
+    return [_record(task, "") | {"reason": reason, "rows": failed_rows(task, reason, "", math.nan)}
+            for task in chunk]
 
 
 def _restart(client, worker: str) -> None:

@@ -207,6 +207,15 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
 # -- the runner --------------------------------------------------------------------------------
 
 
+def _worker_env(threads: int) -> dict[str, str]:
+    """The environment of a worker process: ``TIGRID_THREADS``, and this very package
+    first on ``PYTHONPATH`` (the worker imports it also when it is not installed)."""
+    env = dict(os.environ, TIGRID_THREADS=str(threads))
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+    return env
+
+
 class _Worker:
     """A worker process for ``case`` (``TIGRID_THREADS`` set), ready once entered."""
 
@@ -214,10 +223,7 @@ class _Worker:
         self.case = case
 
     def __enter__(self) -> _Worker:
-        env = dict(os.environ, TIGRID_THREADS=str(self.case.threads))
-        # The worker imports this very package, also when it is not installed.
-        root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        env = _worker_env(self.case.threads)
         self._stderr = tempfile.TemporaryFile("w+")
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "tigrid.study.harness", "--worker",
@@ -430,12 +436,9 @@ def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
     (:data:`RELAX_BYTES_PER_CELL`), the floor its ns per cell per sweep is compared with.
     """
     rows = []
-    root = str(Path(__file__).resolve().parents[2])
     for k in threads:
-        env = dict(os.environ, TIGRID_THREADS=str(k))
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
         proc = subprocess.run([sys.executable, "-m", "tigrid.study.harness", "--triad"],
-                              env=env, capture_output=True, text=True)
+                              env=_worker_env(k), capture_output=True, text=True)
         if proc.returncode != 0:
             tail = " ".join(proc.stderr.strip().splitlines()[-3:])
             raise RuntimeError(f"triad worker with {k} thread(s) failed: {tail}")

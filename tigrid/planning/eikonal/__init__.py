@@ -100,12 +100,12 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         Arrival time (in the units of spacing / speed); 0 on the sources, ``inf`` on
         forbidden cells and wherever the front never arrives. ``out`` when given.
     """
-    from tigrid.planning.eikonal._common import prepare
+    from tigrid.planning.eikonal._common import check_out, prepare
 
     name = _solver_name(solver)
     problem = prepare(speed, source, spacing)
     if out is not None:
-        _check_out(out, problem.shape)
+        check_out(out, problem.shape)
     start = time.perf_counter()
     T, iterations, solved_shape = _solve_prepared(name, problem, exact_shape, out)
     if not return_info:
@@ -215,16 +215,6 @@ def _pack_shape(members, rows, cols, shapes) -> tuple[int, int]:
 
 def _packs(prepared):
     return pack_shapes([p.shape for p in prepared], [(p.hx, p.hy) for p in prepared])
-
-
-def _check_out(out, shape: tuple[int, int]) -> None:
-    if not isinstance(out, np.ndarray):
-        raise ValueError(f"out must be a numpy array, got {type(out).__name__}")
-    if out.shape != shape or out.dtype != np.float64:
-        raise ValueError(f"out must be a float64 array of shape {shape}, got {out.dtype} "
-                         f"{out.shape}")
-    if not (out.flags.c_contiguous and out.flags.writeable):
-        raise ValueError("out must be C-contiguous and writeable")
 
 
 def _solve_prepared(name: str, problem, exact_shape: bool = False,

@@ -146,6 +146,18 @@ def _seeds(cells: np.ndarray, speed: np.ndarray, hx: float, hy: float):
     return seed_i, seed_j, seed_t, seed_src
 
 
+def check_out(out, shape: tuple[int, int]) -> None:
+    """``out`` of :func:`tigrid.planning.eikonal.solve` for a grid of ``shape``: a float64
+    numpy array of that shape, C-contiguous and writeable (ValueError naming it)."""
+    if not isinstance(out, np.ndarray):
+        raise ValueError(f"out must be a numpy array, got {type(out).__name__}")
+    if out.shape != shape or out.dtype != np.float64:
+        raise ValueError(f"out must be a float64 array of shape {shape}, got {out.dtype} "
+                         f"{out.shape}")
+    if not (out.flags.c_contiguous and out.flags.writeable):
+        raise ValueError("out must be C-contiguous and writeable")
+
+
 def prepare(speed, source, spacing) -> Problem:
     """Validate the arguments (ValueError naming the argument) and build the seeds."""
     arr = _check_speed(speed)
