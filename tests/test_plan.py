@@ -357,6 +357,26 @@ def test_cli_plan_to_a_missing_directory_fails_before_planning(scenarios_dir, tm
                                    f"'{out.parent}' does not exist")
 
 
+def _most_planned_at_once(monkeypatch):
+    """Count the planners of a plan that run at once: a dict whose "most" and "started"
+    the plans fill in."""
+    from tigrid.planning import planner
+
+    seen = {"live": 0, "most": 0, "started": 0}
+    run = planner._ObjectPlanner.run
+
+    def counted(self):
+        seen["live"] += 1
+        seen["started"] += 1
+        seen["most"] = max(seen["most"], seen["live"])
+        result = yield from run(self)
+        seen["live"] -= 1
+        return result
+
+    monkeypatch.setattr(planner._ObjectPlanner, "run", counted)
+    return seen
+
+
 @pytest.mark.parametrize("obstacles", [12, 0])
 def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstacles):
     # Robots on lanes 10 apart cannot forbid a cell of each other's STGs: they are
@@ -367,12 +387,14 @@ def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstac
     from tigrid.study.families import fleet
 
     scenario = parse_scenario(fleet(1, robots=6, obstacles=obstacles, density="dense"))
-    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [6]
+    seen = _most_planned_at_once(monkeypatch)
     together = untimed(plan(scenario).plan.to_dict())
+    assert seen["most"] == 6
     monkeypatch.setattr(planner, "_independent",
                         lambda scenario, settings, obj, others: np.zeros(len(others), bool))
-    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] == [1] * 6
+    seen.update(most=0)
     alone = untimed(plan(scenario).plan.to_dict())
+    assert seen["most"] == 1
     assert together == alone
     statuses = {o["status"] for o in alone["objects"] if o["controllable"]}
     if obstacles:
@@ -381,24 +403,76 @@ def test_robots_planned_together_get_the_plans_of_one_by_one(monkeypatch, obstac
         assert [o["min_clearance"] for o in alone["objects"]][1:] == [6.0] * 5
 
 
-def test_groups_are_capped(monkeypatch):
-    # Each suspended planner holds its grids until its group's fronts are solved: a lane
-    # fleet of any size plans in groups of at most MAX_GROUP.
+def test_at_most_max_group_robots_are_planned_at_once(monkeypatch):
+    # Each planner holds its grids until its fronts are solved: a lane fleet of any size
+    # has at most MAX_GROUP planners at once, a new one as soon as another is done, and
+    # the plans do not depend on how many run at once.
     from tigrid.planning import planner
     from tigrid.study.families import fleet
 
-    scenario = parse_scenario(fleet(1, robots=7, obstacles=0, density="dense"))
+    scenario = parse_scenario(fleet(1, robots=7, obstacles=10, density="dense"))
+    wide = untimed(plan(scenario).plan.to_dict())
+    seen = _most_planned_at_once(monkeypatch)
     monkeypatch.setattr(planner, "MAX_GROUP", 3)
-    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] \
-        == [3, 3, 1]
+    assert untimed(plan(scenario).plan.to_dict()) == wide
+    assert (seen["most"], seen["started"]) == (3, 7)
 
 
-def test_robots_that_may_come_near_are_planned_one_by_one(scenarios_dir):
-    from tigrid.planning import planner
-
+def test_robots_that_may_come_near_are_planned_one_by_one(monkeypatch, scenarios_dir):
     scenario = load_scenario(scenarios_dir / "crowded.toml")
-    assert [len(group) for group in planner._groups(scenario, scenario.planning, True)] \
-        == [1, 1, 1]
+    seen = _most_planned_at_once(monkeypatch)
+    plan(scenario)
+    assert (seen["most"], seen["started"]) == (1, 3)
+
+
+def test_a_robot_waits_only_for_the_higher_priorities_it_depends_on(monkeypatch):
+    # Robot k may depend only on robot k - 2 (a made-up _independent): it starts once that
+    # one is planned, beside robot k - 1, so two are planned at once, never three; each
+    # starts with the higher priorities still being planned as mates, and the plans are
+    # those of one by one.
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=6, obstacles=8, density="dense"))
+    alone = untimed(plan(scenario, broad_phase=False).plan.to_dict())
+    index = {o.name: k for k, o in enumerate(scenario.controllable())}
+
+    def independent(scenario, settings, obj, others):
+        return np.array([index[obj.name] - index[o.name] != 2 for o in others])
+
+    monkeypatch.setattr(planner, "_independent", independent)
+    seen = _most_planned_at_once(monkeypatch)
+    assert untimed(plan(scenario).plan.to_dict()) == alone
+    assert (seen["most"], seen["started"]) == (2, 6)
+
+
+def test_a_robot_starts_as_soon_as_the_robots_it_depends_on_are_planned(monkeypatch):
+    # With robot k depending on robot k - 2 only, robot 2 starts once robot 0 is planned,
+    # while robot 1 is still being planned (its mate); robot 3 waits for robot 1.
+    from collections import defaultdict
+
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=6, obstacles=8, density="dense"))
+    robots = [o.name for o in scenario.controllable()]
+    index = {name: k for k, name in enumerate(robots)}
+    monkeypatch.setattr(planner, "_independent", lambda scenario, settings, obj, others:
+                        np.array([index[obj.name] - index[o.name] != 2 for o in others]))
+    motion_of = planner._motion_of
+    monkeypatch.setattr(planner, "_motion_of",
+                        lambda scenario, obj, result: motion_of(scenario, obj, None))
+    window = planner._Window(scenario, scenario.planning, defaultdict(float), True)
+
+    def names(planners):
+        return [p.obj.name for p in planners]
+
+    assert names(window.admit()) == robots[:2]
+    assert names(window.done(0, (None, ()))) == [robots[2]]
+    assert window.mates[robots[2]] == [robots[1]]
+    assert names(window.done(2, (None, ()))) == []
+    assert names(window.done(1, (None, ()))) == robots[3:5]
+    assert window.mates[robots[4]] == [robots[3]]
 
 
 def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):
@@ -409,7 +483,6 @@ def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypa
 
     from tigrid.planning import planner
 
-    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
     monkeypatch.setattr(planner, "_solve_fronts",
                         lambda fronts, settings, timings: [f"field of {f}" for f in fronts])
     meet = threading.Barrier(2, timeout=30)  # the first round's two works run at once
@@ -435,8 +508,8 @@ def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypa
             self.run = run
 
     assert planner._plan_together([Fake(returns_then_raises), Fake(raises), Fake(front)],
-                                  None, {}) == [(False, "a", "KeyError"), (None, "IndexError"),
-                                                "field of front"]
+                                  None, {}, threads=2) == [(False, "a", "KeyError"),
+                                                           (None, "IndexError"), "field of front"]
 
 
 def test_a_planner_goes_on_as_soon_as_its_work_is_done(monkeypatch):
@@ -448,7 +521,6 @@ def test_a_planner_goes_on_as_soon_as_its_work_is_done(monkeypatch):
 
     from tigrid.planning import planner
 
-    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
     batches = []
 
     def solve_fronts(fronts, settings, timings):
@@ -474,7 +546,7 @@ def test_a_planner_goes_on_as_soon_as_its_work_is_done(monkeypatch):
             self.run = run
 
     assert planner._plan_together([Fake(quick_then_signal), Fake(waits_for_the_other)],
-                                  None, {}) == ["field of front a",
+                                  None, {}, threads=2) == ["field of front a",
                                                 (True, "field of front b", "field of front b2")]
     assert batches == [["front a", "front b"], ["front b2"]]
 
@@ -485,7 +557,6 @@ def test_a_check_runs_on_the_planning_thread_unless_other_work_runs(monkeypatch)
 
     from tigrid.planning import planner
 
-    monkeypatch.setattr(planner.runtime, "settings", lambda: {"threads": 2})
     other_running = threading.Event()
 
     def here():
@@ -507,21 +578,67 @@ def test_a_check_runs_on_the_planning_thread_unless_other_work_runs(monkeypatch)
         def __init__(self, run):
             self.run = run
 
-    assert planner._plan_together([Fake(checks), Fake(long_work)], None, {}) == \
+    assert planner._plan_together([Fake(checks), Fake(long_work)], None, {}, threads=2) == \
         [(True, False), True]
 
 
+def test_planners_started_when_one_is_done_run_after_it_and_a_lone_one_works_here():
+    # done(k, value) gives the planners that may start once the k-th is done: they run
+    # next, their results after the others'. The work of a planner planning alone runs on
+    # this thread (a thread's hand-off would gain nothing); two planners' work runs on
+    # threads, beside each other.
+    import threading
+
+    from tigrid.planning import planner
+
+    meet = threading.Barrier(2, timeout=30)
+
+    def here():
+        return threading.current_thread() is threading.main_thread()
+
+    def alone():
+        on_main, _, _ = yield planner._Work(here)
+        return "first", on_main
+
+    def beside(name):
+        def run():
+            meet.wait()
+            return here()
+        on_main, error, _ = yield planner._Work(run)
+        assert error is None
+        return name, on_main
+
+    class Fake:
+        def __init__(self, run):
+            self.run = run
+
+    calls = []
+
+    def done(k, value):
+        calls.append((k, value))
+        return [Fake(lambda: beside("second")), Fake(lambda: beside("third"))] if k == 0 else []
+
+    assert planner._plan_together([Fake(alone)], None, {}, threads=2, done=done) == \
+        [("first", True), ("second", False), ("third", False)]
+    assert sorted(calls) == [(0, ("first", True)), (1, ("second", False)),
+                             (2, ("third", False))]
+
+
 def test_a_retry_whose_leg_problem_was_solved_before_reuses_its_profile(monkeypatch):
-    # In the dense 16-robot fleet robot4's first attempts fail the check; two of its
-    # retries (slow-down fronts) trace paths in the same free runs, so their corridors
-    # and QPs are those of earlier attempts. The profile found then is reused, and the
-    # plan is the one solving every attempt afresh gives.
+    # robot1 of the dense 8-robot fleet is made to fail the check of every profile it
+    # finds, so it goes through every attempt. Some of them trace paths in the same free
+    # runs as earlier ones, so their corridors and QPs are those of earlier attempts: the
+    # profile found then is reused, and the plan is the one solving every attempt afresh
+    # gives.
+    import dataclasses
+
     from tigrid.planning import planner
     from tigrid.study.bench_plan import fleet_scenario
 
-    scenario = fleet_scenario(16, "dense")
+    scenario = fleet_scenario(8, "dense")
     solved, asked = [], []
     solve, optimal = planner._ObjectPlanner._solve_optimal, planner._ObjectPlanner._optimal
+    checked = planner._ObjectPlanner._checked
 
     def counted_solve(self, *args):
         solved.append(self.obj.name)
@@ -531,11 +648,21 @@ def test_a_retry_whose_leg_problem_was_solved_before_reuses_its_profile(monkeypa
         asked.append(self.obj.name)
         return optimal(self, *args)
 
+    def failing(self, profile, first_collision):
+        found = checked(self, profile, first_collision)
+        if self.obj.name == "robot1" and not first_collision:
+            return dataclasses.replace(found, problem="a made-up failure")
+        return found
+
     monkeypatch.setattr(planner._ObjectPlanner, "_solve_optimal", counted_solve)
     monkeypatch.setattr(planner._ObjectPlanner, "_optimal", counted_optimal)
+    monkeypatch.setattr(planner._ObjectPlanner, "_checked", failing)
     reused = untimed(plan(scenario).plan.to_dict())
-    assert len(asked) - len(solved) >= 2 and set(asked) == set(solved)
-    assert asked.count("robot4") > solved.count("robot4")
+    assert asked.count("robot1") == len(planner._OPTIMAL_ATTEMPTS)
+    assert asked.count("robot1") - solved.count("robot1") >= 2
+    assert sorted(name for name in asked if name != "robot1") == \
+        sorted(name for name in solved if name != "robot1")
+    assert reused["objects"][0]["reason"] == "a made-up failure"
 
     monkeypatch.setattr(planner._ObjectPlanner, "_profile_key", lambda self, *args: object())
     solved.clear(), asked.clear()

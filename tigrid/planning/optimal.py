@@ -50,15 +50,21 @@ On the first 12 scenarios of the random family an ``earliest`` leg takes a media
 solves (LPs and QPs) instead of 13 with bisection by QPs, and the QP is solved once, at
 the arrival found, on the constraint matrices the last LP built there.
 Every solution is re-integrated from the fixed start with its accelerations clipped to
-``a_max``, so the dynamics hold exactly; the bounds hold to the solver's accuracy plus
+``a_max``, so the dynamics hold exactly, and a solution that arrives at ``s_end`` to the
+solver's accuracy gets the rest of the way from its last knot's acceleration, so that it
+arrives there exactly at the last knot (the arrival stays on the sample grid); the bounds
+hold to the solver's accuracy plus
 the small tightening ``tolerances.QP_TIGHTEN_RTOL``, and the result is checked against
 every bound before it is returned (when the smoothing QP fails where the LP found a
 motion, that motion is used: it meets every bound too).
 
 Solver: Clarabel (interior point) by default: it solves these QPs to ~1e-8 and detects
-infeasibility reliably; it has no warm start. The reach LPs run without iterative
-refinement of the KKT solves (the same iterations in half the time, bounds still held to
-~1e-9; with it again when a solve stalls numerically), the smoothing QP with it. OSQP
+infeasibility reliably; it has no warm start. It runs without iterative refinement of
+the KKT solves (the same iterations in about two thirds of the time, bounds still held to
+~1e-9, the goal row to ~1e-9, which the last knot takes up; with it again when a solve
+stalls numerically). On the 80 scenarios of the first 40 seeds of the random and crossing
+families, every object's status and the total delay were the same with it and without.
+OSQP
 (ADMM, ``solver="osqp"``) is supported for the smoothing QP, with polishing,
 warm-started from the reach LP's motion at the same arrival; the reach LPs always run on
 Clarabel (ADMM does not reach these accuracies on a linear programme). Measured (README,
@@ -608,8 +614,7 @@ class _Problem:
         # on a linear programme; the QP runs on the chosen solver, OSQP warm-started from
         # the last reach LP's motion at the same arrival.
         solver = qp.solver if late is None else "clarabel"
-        x, weights = _solve(P, q, A, low, high, solver, self.warm if late is None else None,
-                            refine=late is None)
+        x, weights = _solve(P, q, A, low, high, solver, self.warm if late is None else None)
         qp.solves += 1
         if x is None:
             self.failure = self._explain(weights, low == high)
@@ -829,6 +834,14 @@ class _Problem:
         v = qp.start.v + np.concatenate([[0.0], np.cumsum(h * (a[:-1] + a[1:]) / 2)])
         s = qp.start.s + np.concatenate(
             [[0.0], np.cumsum(h * v[:-1] + h**2 * (2 * a[:-1] + a[1:]) / 6)])
+        step = 6.0 * (qp.s_end - s[-1]) / h[-1] ** 2
+        if (not self.open_end and abs(s[-1] - qp.s_end) <= QP_REACH_RTOL * max(qp.s_end, 1.0)
+                and abs(a[-1] + step) <= qp.limits.a_max):
+            # At s_end to the solver's accuracy: the last knot's acceleration takes up the
+            # rest, so that the motion arrives there at the last knot.
+            a[-1] += step
+            v[-1] += h[-1] * step / 2
+            s[-1] = qp.s_end
         return Profile(self.t.copy(), s, v, a[:-1], float(self.t[-1]), qp.s_end,
                        np.diff(a) / h)
 
@@ -916,22 +929,19 @@ def _caps(path: Route, s_lo: np.ndarray, s_hi: np.ndarray, a_lat_max: float) -> 
                         np.inf)
 
 
-def _solve(P, q, A, low, high, solver: str, warm: np.ndarray | None = None,
-           refine: bool = True):
+def _solve(P, q, A, low, high, solver: str, warm: np.ndarray | None = None):
     """Solve ``min x'Px/2 + q'x`` s.t. ``low <= Ax <= high``: ``(x, None)``, or ``(None,
     weights)`` when infeasible: the weight of each row of ``A`` in the solver's
     infeasibility certificate (None when it gives none).
 
     ``warm``: a starting point for OSQP (Clarabel, an interior-point method, has none).
-    ``refine``: Clarabel's iterative refinement of its KKT solves from the start, for the
-    last digits of an answer that becomes the plan; without it, only when a solve stalls.
     """
     if solver == "osqp":
         return _solve_osqp(P, q, A, low, high, warm)
-    return _solve_clarabel(P, q, A, low, high, refine)
+    return _solve_clarabel(P, q, A, low, high)
 
 
-def _solve_clarabel(P, q, A, low, high, refine: bool):
+def _solve_clarabel(P, q, A, low, high):
     import clarabel
 
     eq = np.flatnonzero(low == high)
@@ -945,10 +955,10 @@ def _solve_clarabel(P, q, A, low, high, refine: bool):
     b = np.concatenate([low[eq], high[up], -low[dn]])
     P = sp.csc_matrix(P)
     cones = [clarabel.ZeroConeT(eq.size), clarabel.NonnegativeConeT(up.size + dn.size)]
-    # Without iterative refinement the same iterations take about half the time here and
-    # hold the bounds to ~1e-9, enough for the reach LPs; the smoothing QP's goal row,
-    # though, then misses s_end by ~1e-9, which moves the arrival off the sample grid.
-    for refined in ((True,) if refine else (False, True)):
+    # Without iterative refinement the same iterations take about two thirds of the time
+    # here and hold the bounds and the goal row to ~1e-9 (the goal: see _Problem.profile);
+    # with it only when a solve stalls.
+    for refined in (False, True):
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.iterative_refinement_enable = refined

@@ -14,12 +14,14 @@ infeasible with the reason.
 
 Objects whose planning cannot depend on each other (:func:`_independent`: their routes stay
 so far apart that neither can forbid a cell of the other's STG, whatever its motion) are
-planned side by side, consecutive ones in priority order: their profile stages and checks
-(numpy, scipy and Clarabel, which leaves the GIL while it solves; no Taichi) run on threads
-as soon as they are asked for, beside each other and beside the planning thread's grids,
-and their Eikonal fronts are solved together (:func:`tigrid.planning.eikonal.solve_many`)
-once nothing else can go on, so that the parallel relaxation has work for every thread.
-Their plans are the ones planning them one after the other gives.
+planned side by side (:class:`_Window`): in priority order, each starts as soon as every
+higher priority it depends on is planned, at most :data:`MAX_GROUP` at once. Their profile
+stages and checks (numpy, scipy and Clarabel, which leaves the GIL while it solves; no
+Taichi) run on threads as soon as they are asked for, beside each other and beside the
+planning thread's grids, and their Eikonal fronts are solved together
+(:func:`tigrid.planning.eikonal.solve_many`) once nothing else can go on, so that the
+parallel relaxation has work for every thread. Their plans are the ones planning them one
+after the other gives.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ from tigrid.planning.trace import warm_up as trace_warm_up
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
-# on a fleet lane) until the group's fronts are solved. Two threads need no more.
+# on a fleet lane) until its fronts are solved. Two threads need no more.
 MAX_GROUP = 16
 # The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
@@ -216,29 +218,10 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     reach.warm_up()
     stg_warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
-    planned: dict[str, ObjectPlan] = {}
-    legs: dict[str, tuple[Leg, ...]] = {}
-    # Each object's motion is built once: nominal until it is planned, then its plan's.
-    motions = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
-    for group in _groups(scenario, settings, broad_phase):
-        planners = []
-        for obj in group:
-            # A higher priority of the same group is not planned yet: it stands in at its
-            # nominal motion, which changes nothing of this object's STG (_independent),
-            # and only the clearance to its plan is measured afterwards.
-            mates = {o.name for o in group if o.priority < obj.priority}
-            avoided = scenario.avoided_by(obj)
-            planners.append(_ObjectPlanner(
-                scenario, obj, [motions[o.name] for o in avoided], settings, timings,
-                broad_phase, checked=[k for k, o in enumerate(avoided) if o.name not in mates]))
-        for obj, (result, obj_legs) in zip(group, _plan_together(planners, settings, timings),
-                                           strict=True):
-            mates = [motions[o.name] for o in group if o.priority < obj.priority]
-            if mates:
-                result = _with_mates(scenario, obj, result, mates, settings, timings,
-                                     broad_phase)
-            planned[obj.name], legs[obj.name] = result, obj_legs
-            motions[obj.name] = _motion_of(scenario, obj, result)
+    window = _Window(scenario, settings, timings, broad_phase)
+    threads = runtime.settings()["threads"] if broad_phase and window.count > 1 else 1
+    _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
+    planned, legs = window.finish()
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,
@@ -247,19 +230,68 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     return Planned(result, legs)
 
 
-def _groups(scenario: Scenario, settings: Settings,
-            broad_phase: bool) -> list[tuple[ObjectSpec, ...]]:
-    """The controllable objects in priority order, cut into runs of at most
-    :data:`MAX_GROUP` objects that are pairwise :func:`_independent` (each alone without
-    the broad phase)."""
-    groups: list[list[ObjectSpec]] = []
-    for obj in scenario.controllable():
-        if (broad_phase and groups and len(groups[-1]) < MAX_GROUP
-                and _independent(scenario, settings, obj, groups[-1]).all()):
-            groups[-1].append(obj)
-        else:
-            groups.append([obj])
-    return [tuple(group) for group in groups]
+class _Window:
+    """Which controllable objects are planned, and when: in priority order, each as soon as
+    every higher priority it is not :func:`_independent` of (all of them without the broad
+    phase) is planned, at most :data:`MAX_GROUP` at once.
+
+    A higher priority still being planned when an object starts (its *mate*) stands in at
+    its nominal motion, which changes nothing of the object's STG, and the clearance to its
+    plan is measured once both are planned (:func:`_with_mates`). Which higher priorities
+    are mates depends on the threads' timing; the plans do not.
+    """
+
+    def __init__(self, scenario: Scenario, settings: Settings, timings: dict[str, float],
+                 broad_phase: bool):
+        self.scenario, self.settings, self.timings = scenario, settings, timings
+        self.broad_phase = broad_phase
+        self.order = scenario.controllable()
+        self.count = len(self.order)
+        # Each object's motion is built once: nominal until it is planned, then its plan's.
+        self.motions = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
+        self.results: dict[str, tuple[ObjectPlan, tuple[Leg, ...]]] = {}
+        self.mates: dict[str, list[str]] = {}
+        self.started = 0
+        self.planning: list[ObjectSpec] = []  # started, not planned yet, in priority order
+
+    def admit(self) -> list[_ObjectPlanner]:
+        """The planners of the objects that may start now."""
+        planners = []
+        while self.started < self.count and len(self.planning) < MAX_GROUP:
+            obj = self.order[self.started]
+            if self.planning and not (self.broad_phase and _independent(
+                    self.scenario, self.settings, obj, self.planning).all()):
+                break
+            self.mates[obj.name] = [o.name for o in self.planning]
+            avoided = self.scenario.avoided_by(obj)
+            planners.append(_ObjectPlanner(
+                self.scenario, obj, [self.motions[o.name] for o in avoided], self.settings,
+                self.timings, self.broad_phase,
+                checked=[k for k, o in enumerate(avoided)
+                         if o.name not in self.mates[obj.name]]))
+            self.planning.append(obj)
+            self.started += 1
+        return planners
+
+    def done(self, k: int, result: tuple[ObjectPlan, tuple[Leg, ...]]) -> list[_ObjectPlanner]:
+        """Take the plan of the ``k``-th object admitted; the planners that may start now."""
+        obj = self.order[k]
+        self.results[obj.name] = result
+        self.motions[obj.name] = _motion_of(self.scenario, obj, result[0])
+        self.planning.remove(obj)
+        return self.admit()
+
+    def finish(self) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]]]:
+        """Every object's plan, with the clearance to its mates' plans, and its legs."""
+        planned, legs = {}, {}
+        for obj in self.order:
+            result, legs[obj.name] = self.results[obj.name]
+            mates = [self.motions[name] for name in self.mates[obj.name]]
+            if mates:
+                result = _with_mates(self.scenario, obj, result, mates, self.settings,
+                                     self.timings, self.broad_phase)
+            planned[obj.name] = result
+        return planned, legs
 
 
 def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
@@ -288,24 +320,28 @@ def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
 
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
-                   timings: dict[str, float]) -> list[tuple[ObjectPlan, tuple[Leg, ...]]]:
-    """Run independent planners side by side.
+                   timings: dict[str, float], *, threads: int = 1,
+                   done: Callable[[int, Any], list[_ObjectPlanner]] | None = None) -> list:
+    """Run independent planners side by side: what each returns, in the order they came.
 
-    A planner's work (:class:`_Work`: a profile stage, a check) goes to one of Taichi's
-    thread count of threads as soon as the planner asks for it (a check only while other
-    work runs; else it runs here), and the planner goes on as soon as it is done, while this
-    thread advances the others (their grids and reachability: Taichi's). Once no work runs
-    and no planner can go on without a front, the fronts asked for are solved in one
-    :func:`tigrid.planning.eikonal.solve_many`: every waiting planner's next front, whatever
-    the threads' timing. Each planner gets what it would alone, in the same order: the plans
-    are the same.
+    ``done(k, value)`` is told the value the ``k``-th planner returned and gives the planners
+    that may start now (they come after the others, in that order).
+
+    A planner's work (:class:`_Work`: a profile stage, a check) goes to one of ``threads``
+    threads as soon as the planner asks for it (a check only while other work runs, and any
+    work of a planner planning alone; else it runs here), and the planner goes on as soon as
+    it is done, while this thread advances the others (their grids and reachability:
+    Taichi's). Once no work runs and no planner can go on without a front, the fronts asked
+    for are solved in one :func:`tigrid.planning.eikonal.solve_many`: every waiting
+    planner's next front, whatever the threads' timing. Each planner gets what it would
+    alone, in the same order: the plans are the same.
     """
     runs = [planner.run() for planner in planners]
     results: list = [None] * len(runs)
-    threads = runtime.settings()["threads"] if len(planners) > 1 else 1
     ready: deque[tuple[int, Any]] = deque((k, None) for k in range(len(runs)))
     fronts: dict[int, _Front] = {}
     running: dict[Future, int] = {}
+    live = len(runs)
 
     def finished(block: bool) -> list[tuple[int, Any]]:
         done = (wait(running, return_when=FIRST_COMPLETED).done if block
@@ -319,12 +355,18 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
                 k, sent = ready.popleft()
                 try:
                     need = runs[k].send(sent)
-                except StopIteration as done:
-                    results[k] = done.value
+                except StopIteration as stop:
+                    results[k] = stop.value
+                    live -= 1
+                    for planner in done(k, stop.value) if done else ():
+                        ready.append((len(runs), None))
+                        runs.append(planner.run())
+                        results.append(None)
+                        live += 1
                     continue
                 if not isinstance(need, _Work):
                     fronts[k] = need
-                elif pool is None or (need.short and not running):
+                elif pool is None or (not running and (need.short or live == 1)):
                     ready.append((k, _timed(need.run)))
                 else:
                     running[pool.submit(_timed, need.run)] = k
