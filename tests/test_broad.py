@@ -17,7 +17,7 @@ from untimed import untimed
 
 from tigrid.check import broad
 from tigrid.check.conflicts import pair_conflicts
-from tigrid.check.verify import check_object, encounter
+from tigrid.check.verify import check_object, encounter, encounters
 from tigrid.model.geometry import NominalMotion, PiecewiseMotion, Route, is_straight_nominal
 from tigrid.model.plan import Samples
 from tigrid.model.scenario import AfterGoal, Arc, Line, ObjectSpec, load_scenario, parse_scenario
@@ -126,6 +126,19 @@ def test_check_object_is_the_same_with_and_without_the_broad_phase(me, others):
     collisions = [[v for v in found if v.kind == "collision"] for found in (fast[0], brute[0])]
     assert collisions[0] == collisions[1]
     assert fast[1] == brute[1]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=_SLOW_OK)
+@given(motions("me"), st.lists(motions("other"), min_size=1, max_size=6), st.floats(0, 20))
+def test_a_known_clearance_is_a_floor_of_the_exact_minimum(me, others, floor):
+    # A planner that knows a clearance to other objects (the floor) only needs the pairs
+    # that may come closer: the minimum is the brute-force one taken with the floor, and
+    # every pair is found safe or not as by brute force.
+    brute, clearance = encounters(me, others, STEP, broad_phase=False)
+    hits, floored = encounters(me, others, STEP, floor=floor)
+    event(f"floor binds={floor <= clearance}")
+    assert floored == min(floor, clearance)
+    assert [hit.safe for hit in hits] == [hit.safe for hit in brute]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=_SLOW_OK)

@@ -454,8 +454,8 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
 
 
 def encounters(motion: Motion, others: list[Motion], step: float, *,
-               broad_phase: bool = True,
-               first_collision: bool = False) -> tuple[list[Encounter], float]:
+               broad_phase: bool = True, first_collision: bool = False,
+               floor: float = np.inf) -> tuple[list[Encounter], float]:
     """:func:`encounter` of ``motion`` with each of ``others`` (an exact clearance only
     where it matters, see :func:`_encounters`) and the smallest clearance, exactly.
 
@@ -463,16 +463,19 @@ def encounters(motion: Motion, others: list[Motion], step: float, *,
     ``first_collision`` (with the broad phase): once a pair is found not safe, the rest
     are left unchecked (reported safe) and that pair's clearance is returned, for a
     planner that only needs to know whether a motion collides. Without a collision the
-    result is the full one.
+    result is the full one. ``floor``: a clearance of ``motion`` already known (to other
+    objects); the result is the smallest of it and the pairs' clearances, and a pair
+    proven to stay above it needs no exact clearance of its own.
     """
     if broad_phase:
-        return _encounters(motion, others, step, first_collision)
+        return _encounters(motion, others, step, first_collision, floor)
     hits = [encounter(motion, other, step) for other in others]
-    return hits, float(min((hit.clearance for hit in hits), default=np.inf))
+    return hits, float(min([floor, *(hit.clearance for hit in hits)]))
 
 
 def _encounters(motion: Motion, others: list[Motion], step: float,
-                first_collision: bool = False) -> tuple[list[Encounter], float]:
+                first_collision: bool = False,
+                floor: float = np.inf) -> tuple[list[Encounter], float]:
     """:func:`encounter` with every other motion, through the broad phase.
 
     Each pair is checked inside its :func:`broad.window` only; outside it the distance
@@ -501,7 +504,7 @@ def _encounters(motion: Motion, others: list[Motion], step: float,
         if first_collision and not hit.safe:
             unchecked = Encounter(np.inf, np.nan, True)
             return [h or unchecked for h in hits], float(hit.clearance)
-    clearance = min((hit.clearance for hit in hits if hit is not None), default=np.inf)
+    clearance = min([floor, *(hit.clearance for hit in hits if hit is not None)])
     for k in np.argsort(bounds, kind="stable"):
         if bounds[k] >= clearance:
             break

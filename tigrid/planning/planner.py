@@ -407,11 +407,13 @@ def _timed(run: Callable[[], Any]) -> tuple[Any, Exception | None, float]:
 def _with_mates(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan, mates: list[Motion],
                 settings: Settings, timings: dict[str, float],
                 broad_phase: bool) -> ObjectPlan:
-    """``result`` of an object planned beside higher priorities of its group, with its
-    clearance to their plans taken into its min clearance."""
+    """``result`` of an object planned beside higher priorities (its mates, see
+    :class:`_Window`), with its clearance to their plans taken into its min clearance."""
     clock = time.perf_counter()
     mine = _motion_of(scenario, obj, result)
-    hits, clearance = encounters(mine, mates, settings.sample_dt, broad_phase=broad_phase)
+    # Only a mate that may come closer than the objects it avoids needs its clearance.
+    hits, clearance = encounters(mine, mates, settings.sample_dt, broad_phase=broad_phase,
+                                 floor=result.min_clearance)
     timings["verify_s"] += time.perf_counter() - clock
     if not all(hit.safe for hit in hits):
         raise PlanningError(f"internal error: object '{obj.name}' was planned beside "
