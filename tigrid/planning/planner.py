@@ -65,8 +65,11 @@ from tigrid.planning.trace import warm_up as trace_warm_up
 from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
-# on a fleet lane) until its fronts are solved. Two threads need no more.
-MAX_GROUP = 16
+# on a fleet lane) until its fronts are solved. Measured on dense lane fleets, 32 against
+# 16: the 32-robot one 3-20% faster (its robots all start at once, so its fronts come in
+# fewer, fuller batches), the 64- and 128-robot ones within the noise, peak memory of the
+# 64-robot plan 712 MB against 699 MB.
+MAX_GROUP = 32
 # The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
 # Retry schedule: (ds divisor, slow-down cells, preview divisor). The first attempt is the
