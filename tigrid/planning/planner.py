@@ -66,7 +66,7 @@ from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 
 # Objects planned side by side at most: each suspended planner holds its grids (about 15 MB
 # on a fleet lane) until its fronts are solved. Measured on dense lane fleets, 32 against
-# 16: the 32-robot one 3-20% faster (its robots all start at once, so its fronts come in
+# 16: the 32-robot one 1-19% faster (its robots all start at once, so its fronts come in
 # fewer, fuller batches), the 64- and 128-robot ones within the noise, peak memory of the
 # 64-robot plan 712 MB against 699 MB.
 MAX_GROUP = 32
