@@ -62,6 +62,30 @@ def _free_qp(limits, path=None, length=100.0):
                  0.1, 0.01)
 
 
+def test_the_last_knot_takes_up_a_goal_miss_only_where_every_bound_still_holds():
+    # A motion within the solver's accuracy of s_end gets there exactly at its last knot
+    # (its last acceleration takes up the rest), unless that breaks a bound: here the last
+    # interval's jerk, already at j_max, which a miss short of s_end would push beyond.
+    limits = Limits(v_min=2.0, v_max=14.0, a_max=3.0, j_max=5.0)
+    qp = _free_qp(limits)
+    problem = qp._problem(qp._intervals(10.0))  # constant speed arrives at s = 100 then
+    m, h = problem.n + 1, problem.h
+    x = np.zeros(3 * m)
+    qp.s_end = problem.profile(x).s[-1] + 1e-9 * 100.0
+    exact = problem.profile(x)
+    assert exact.s[-1] == qp.s_end and exact.arrival == problem.t[-1]
+    assert problem.holds(exact)
+
+    x[-1] = limits.j_max * h[-1]  # the last interval's jerk at j_max
+    qp.s_end = 100.0
+    raw = problem.profile(x)
+    assert abs(raw.jerk[-1]) <= limits.j_max
+    qp.s_end = raw.s[-1] + 1e-9 * 100.0
+    kept = problem.profile(x)
+    assert kept.s[-1] == raw.s[-1] != qp.s_end
+    assert kept.jerk[-1] == raw.jerk[-1] and problem.holds(kept)
+
+
 @pytest.mark.parametrize("solver", ["clarabel", "osqp"])
 def test_every_bound_holds_exactly_at_the_knots(solver):
     limits = Limits(v_min=2.0, v_max=14.0, a_max=3.0, j_max=5.0)

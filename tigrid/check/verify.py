@@ -464,8 +464,9 @@ def encounters(motion: Motion, others: list[Motion], step: float, *,
     are left unchecked (reported safe) and that pair's clearance is returned, for a
     planner that only needs to know whether a motion collides. Without a collision the
     result is the full one. ``floor``: a clearance of ``motion`` already known (to other
-    objects); the result is the smallest of it and the pairs' clearances, and a pair
-    proven to stay above it needs no exact clearance of its own.
+    objects); the result is the smallest of it and the pairs' clearances (after a
+    collision with ``first_collision``: that pair's clearance), and a pair proven to stay
+    above it needs no exact clearance of its own.
     """
     if broad_phase:
         return _encounters(motion, others, step, first_collision, floor)
@@ -482,8 +483,8 @@ def _encounters(motion: Motion, others: list[Motion], step: float,
     is proven above ``R_i + R_j + margin``. Where a window's closest sample is within
     that margin it is the whole overlap's closest sample too, so the result is the
     brute-force one. The others are safe, and only those whose lower bound is below the
-    smallest clearance found are checked over their whole overlap, so the minimum is
-    exact as well.
+    smallest of ``floor`` and the clearances found are checked over their whole overlap,
+    so the minimum (with ``floor``) is exact as well.
     """
     hits: list[Encounter | None] = [None] * len(others)
     lipschitz = np.array([motion.v_bound + other.v_bound for other in others])

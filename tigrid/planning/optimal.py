@@ -826,7 +826,13 @@ class _Problem:
     # -- results -------------------------------------------------------------------------
 
     def profile(self, x: np.ndarray) -> Profile:
-        """Re-integrate ``x``'s accelerations exactly from the fixed start."""
+        """Re-integrate ``x``'s accelerations exactly from the fixed start.
+
+        A motion that ends within the solver's accuracy of ``s_end`` gets there exactly
+        at its last knot, its last acceleration taking up the rest, so that the arrival
+        stays on the sample grid; where that would break a bound (the last interval's
+        jerk at ``j_max``, a speed at ``v_min``), the motion is left as it is.
+        """
         qp, m, h = self.qp, self.n + 1, self.h
         a = np.clip(x[2 * m:], -qp.limits.a_max, qp.limits.a_max)
         if qp.start.a is not None:
@@ -834,16 +840,20 @@ class _Problem:
         v = qp.start.v + np.concatenate([[0.0], np.cumsum(h * (a[:-1] + a[1:]) / 2)])
         s = qp.start.s + np.concatenate(
             [[0.0], np.cumsum(h * v[:-1] + h**2 * (2 * a[:-1] + a[1:]) / 6)])
+        motion = Profile(self.t.copy(), s, v, a[:-1], float(self.t[-1]), qp.s_end,
+                         np.diff(a) / h)
+        if self.open_end or abs(s[-1] - qp.s_end) > QP_REACH_RTOL * max(qp.s_end, 1.0):
+            return motion
         step = 6.0 * (qp.s_end - s[-1]) / h[-1] ** 2
-        if (not self.open_end and abs(s[-1] - qp.s_end) <= QP_REACH_RTOL * max(qp.s_end, 1.0)
-                and abs(a[-1] + step) <= qp.limits.a_max):
-            # At s_end to the solver's accuracy: the last knot's acceleration takes up the
-            # rest, so that the motion arrives there at the last knot.
-            a[-1] += step
-            v[-1] += h[-1] * step / 2
-            s[-1] = qp.s_end
-        return Profile(self.t.copy(), s, v, a[:-1], float(self.t[-1]), qp.s_end,
-                       np.diff(a) / h)
+        a, v, s = a.copy(), v.copy(), s.copy()
+        a[-1] += step
+        v[-1] += h[-1] * step / 2
+        s[-1] = qp.s_end
+        if abs(a[-1]) > qp.limits.a_max:
+            return motion
+        exact = Profile(self.t.copy(), s, v, a[:-1], float(self.t[-1]), qp.s_end,
+                        np.diff(a) / h)
+        return exact if self._meets_bounds(exact) else motion
 
     def _sample_s(self, profile: Profile) -> np.ndarray:
         k, tau = self.sample_k, self.sample_tau
@@ -852,6 +862,13 @@ class _Problem:
 
     def holds(self, profile: Profile) -> bool:
         """Whether the re-integrated motion meets every bound exactly (at the samples)."""
+        ok = self._meets_bounds(profile)
+        if not ok:
+            self.failure = "the solver's answer misses a bound after re-integration"
+        return ok
+
+    def _meets_bounds(self, profile: Profile) -> bool:
+        """:meth:`holds`, with no failure recorded."""
         qp, b = self.qp, self.qp.limits
         k, tau = self.sample_k, self.sample_tau
         v = profile.v[k] + tau * (profile.a[k] + 0.5 * profile.jerk[k] * tau)
@@ -867,10 +884,7 @@ class _Problem:
         sc = profile.s[kk] + tt * (profile.v[kk] + tt * (0.5 * profile.a[kk]
                                                          + tt * profile.jerk[kk] / 6))
         tol = QP_BOUND_RTOL * max(qp.s_end, 1.0)
-        ok = ok and np.all(sc >= c_lo - tol) and np.all(sc <= c_hi + tol)
-        if not ok:
-            self.failure = "the solver's answer misses a bound after re-integration"
-        return bool(ok)
+        return bool(ok and np.all(sc >= c_lo - tol) and np.all(sc <= c_hi + tol))
 
     def _explain(self, weights: np.ndarray | None, equality: np.ndarray) -> str:
         """The reason for an infeasibility certificate of signed row ``weights`` (> 0: the

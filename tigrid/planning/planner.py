@@ -168,8 +168,9 @@ class _Work:
     each other and beside the planning thread: it is numpy, scipy and Clarabel (which
     leaves the GIL while it factors and solves), never Taichi, whose kernels run on the
     thread that plans. ``short`` work (a check: numpy under the GIL) runs on the planning
-    thread when no other work is running: a thread would add its hand-off and the GIL's
-    switching, with no solve to overlap it with.
+    thread when no other work is running, and so does any work of a planner planning
+    alone: a thread would add its hand-off and the GIL's switching, with nothing to
+    overlap it with.
     """
 
     run: Callable[[], Any]
@@ -331,9 +332,9 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
     that may start now (they come after the others, in that order).
 
     A planner's work (:class:`_Work`: a profile stage, a check) goes to one of ``threads``
-    threads as soon as the planner asks for it (a check only while other work runs, and any
-    work of a planner planning alone; else it runs here), and the planner goes on as soon as
-    it is done, while this thread advances the others (their grids and reachability:
+    threads as soon as the planner asks for it (but a check runs here unless other work
+    runs, and a planner planning alone runs all its work here), and the planner goes on as
+    soon as it is done, while this thread advances the others (their grids and reachability:
     Taichi's). Once no work runs and no planner can go on without a front, the fronts asked
     for are solved in one :func:`tigrid.planning.eikonal.solve_many`: every waiting
     planner's next front, whatever the threads' timing. Each planner gets what it would
