@@ -223,7 +223,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     stg_warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
     window = _Window(scenario, settings, timings, broad_phase)
-    threads = runtime.settings()["threads"] if broad_phase and window.count > 1 else 1
+    threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
     _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
     planned, legs = window.finish()
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
@@ -250,7 +250,6 @@ class _Window:
         self.scenario, self.settings, self.timings = scenario, settings, timings
         self.broad_phase = broad_phase
         self.order = scenario.controllable()
-        self.count = len(self.order)
         # Each object's motion is built once: nominal until it is planned, then its plan's.
         self.motions = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
         self.results: dict[str, tuple[ObjectPlan, tuple[Leg, ...]]] = {}
@@ -261,7 +260,7 @@ class _Window:
     def admit(self) -> list[_ObjectPlanner]:
         """The planners of the objects that may start now."""
         planners = []
-        while self.started < self.count and len(self.planning) < MAX_GROUP:
+        while self.started < len(self.order) and len(self.planning) < MAX_GROUP:
             obj = self.order[self.started]
             if self.planning and not (self.broad_phase and _independent(
                     self.scenario, self.settings, obj, self.planning).all()):
@@ -292,8 +291,8 @@ class _Window:
             result, legs[obj.name] = self.results[obj.name]
             mates = [self.motions[name] for name in self.mates[obj.name]]
             if mates:
-                result = _with_mates(self.scenario, obj, result, mates, self.settings,
-                                     self.timings, self.broad_phase)
+                result = _with_mates(obj, result, self.motions[obj.name], mates,
+                                     self.settings, self.timings, self.broad_phase)
             planned[obj.name] = result
         return planned, legs
 
@@ -408,13 +407,13 @@ def _timed(run: Callable[[], Any]) -> tuple[Any, Exception | None, float]:
         return None, exc, time.perf_counter() - clock
 
 
-def _with_mates(scenario: Scenario, obj: ObjectSpec, result: ObjectPlan, mates: list[Motion],
+def _with_mates(obj: ObjectSpec, result: ObjectPlan, mine: Motion, mates: list[Motion],
                 settings: Settings, timings: dict[str, float],
                 broad_phase: bool) -> ObjectPlan:
     """``result`` of an object planned beside higher priorities (its mates, see
-    :class:`_Window`), with its clearance to their plans taken into its min clearance."""
+    :class:`_Window`), with its clearance to their plans taken into its min clearance;
+    ``mine``: the motion of ``result``."""
     clock = time.perf_counter()
-    mine = _motion_of(scenario, obj, result)
     # Only a mate that may come closer than the objects it avoids needs its clearance.
     hits, clearance = encounters(mine, mates, settings.sample_dt, broad_phase=broad_phase,
                                  floor=result.min_clearance)
