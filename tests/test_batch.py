@@ -244,12 +244,30 @@ def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
         assert numbers[key] > 0, key
     assert numbers["speedup"] == numbers["sequential_s"] / numbers["batch_s"]
     assert numbers["ceiling_speedup"] == numbers["sequential_s"] / numbers["ceiling_s"]
+    # Each process pays its kernels once, in its first task: part of the task times.
+    for key, total in (("first_task_s", "planning_s"),
+                       ("ceiling_first_task_s", "ceiling_planning_s"),
+                       ("batch_first_task_s", "batch_planning_s")):
+        assert 0 < numbers[key] <= numbers[total], key
     # The reference wrote what the batch writes, for the same tasks.
     seq = pq.read_table(tmp_path / "out" / "sequential" / "results.parquet").to_pandas()
     ran = pq.read_table(tmp_path / "out" / "results.parquet").to_pandas()
     keys = ["task", "object", "status", "arrival"]
     pd.testing.assert_frame_equal(seq[keys].sort_values(keys).reset_index(drop=True),
                                   ran[keys].sort_values(keys).reset_index(drop=True))
+
+
+def test_a_task_outside_dask_neither_imports_it_nor_takes_a_worker_address():
+    """The sequential reference asks whether it runs on a worker without importing Dask
+    (0.3-0.5 s of its wall time), and a process that imported Dask is no worker either."""
+    words = _python(textwrap.dedent("""
+        import sys
+        from tigrid.study import batch
+        print(batch._worker_address(), "distributed" in sys.modules)
+        import distributed
+        print(batch._worker_address())
+    """))
+    assert words == ["None", "False", "None"]
 
 
 def test_ctrl_c_writes_what_finished_and_exits_130(tmp_path):

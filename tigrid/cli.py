@@ -671,6 +671,9 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     print(f"  LocalCluster, first submission to last result: {numbers['tasks_s']:.1f} s, "
           f"{numbers['tasks_speedup']:.2f}x; engine overhead "
           f"{numbers['overhead_per_task_s'] * 1e3:.0f} ms per task")
+    print(f"  first task of each process (kernel compilation, first imports): one process "
+          f"{numbers['first_task_s']:.2f} s, plain processes {numbers['ceiling_first_task_s']:.2f}"
+          f" s, LocalCluster workers {numbers['batch_first_task_s']:.2f} s (means)")
     return 0
 
 

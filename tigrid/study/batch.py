@@ -293,11 +293,14 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _worker_address() -> str | None:
+    """This Dask worker's address; None elsewhere (the sequential reference), where
+    Dask is not imported for the question (it costs that process 0.3-0.5 s)."""
+    distributed = sys.modules.get("distributed")
+    if distributed is None:
+        return None
     try:
-        from distributed import get_worker
-
-        return get_worker().address
-    except (ImportError, ValueError):  # not on a Dask worker: the sequential reference
+        return distributed.get_worker().address
+    except ValueError:  # Dask imported, but not on one of its workers
         return None
 
 
@@ -1029,14 +1032,19 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         ``ceiling_planning_s``, ``batch_planning_s``: the sum of the tasks' own times in
         1-3 (their growth from 1 is what running side by side costs each task);
         ``overhead_per_task_s``: worker time spent on anything but planning, per task,
-        ``(workers * tasks_s - batch_planning_s) / tasks``.
+        ``(workers * tasks_s - batch_planning_s) / tasks``; ``first_task_s``,
+        ``ceiling_first_task_s``, ``batch_first_task_s``: the first task of each process
+        (the mean over the processes of 2 and the batch's workers), after Taichi's
+        start-up: it pays what every process pays once, the kernels' compilation (Taichi
+        builds their IR from their Python and machine code from its offline cache in
+        every process) and the planner's first imports.
     """
     out = Path(out_dir)
     (out / "sequential").mkdir(parents=True, exist_ok=True)
     with _fresh_processes(1) as pool:
-        sequential, planning = pool.submit(
+        sequential, planning, first = pool.submit(
             _one_process, tasks, out / "sequential", threads).result()
-    ceiling, ceiling_planning = _plain_processes(tasks, workers, threads or 1)
+    ceiling, ceiling_planning, ceiling_first = _plain_processes(tasks, workers, threads or 1)
     journal = out / JOURNAL
     journal.unlink(missing_ok=True)  # every task runs
     clock = time.perf_counter()
@@ -1045,7 +1053,11 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         startup = time.perf_counter() - clock
         result = run_batch(tasks, out, client)
     batch = time.perf_counter() - clock
-    batch_planning = float(sum(r["task_s"] for r in Journal(out).read().values()))
+    records = Journal(out).read()
+    batch_planning = float(sum(r["task_s"] for r in records.values()))
+    firsts: dict[str, float] = {}  # the journal keeps the order in which tasks finished
+    for record in records.values():
+        firsts.setdefault(record["worker"], record["task_s"])
     if result.failed:
         raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
     return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
@@ -1054,7 +1066,9 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
             "tasks_s": result.tasks_s, "tasks_speedup": sequential / result.tasks_s,
             "planning_s": planning, "ceiling_planning_s": ceiling_planning,
             "batch_planning_s": batch_planning,
-            "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks)}
+            "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks),
+            "first_task_s": first, "ceiling_first_task_s": ceiling_first,
+            "batch_first_task_s": float(np.mean(list(firsts.values())))}
 
 
 def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
@@ -1065,27 +1079,34 @@ def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
         workers, mp_context=multiprocessing.get_context("spawn"))
 
 
-def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None) -> tuple[float, float]:
-    """In a fresh process: the tasks one after the other, then their result files; the
-    wall time of both and the sum of the task times."""
+def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None
+                 ) -> tuple[float, float, float]:
+    """In a fresh process: Taichi's start-up, the tasks one after the other, then their
+    result files; the wall time of all three, the sum of the task times and the first
+    task's time."""
     from tigrid import runtime
 
     if threads:
         runtime.configure(threads=threads)
     clock = time.perf_counter()
+    runtime.ensure_init()
     records = run_sequential(tasks)
     write_outputs(out_dir, tasks, {r["task"]: r for r in records})
-    return time.perf_counter() - clock, float(sum(r["task_s"] for r in records))
+    return (time.perf_counter() - clock, float(sum(r["task_s"] for r in records)),
+            records[0]["task_s"])
 
 
-def _plain_processes(tasks: Sequence[Task], workers: int, threads: int) -> tuple[float, float]:
+def _plain_processes(tasks: Sequence[Task], workers: int, threads: int
+                     ) -> tuple[float, float, float]:
     """Wall time of ``workers`` fresh processes planning every ``workers``-th task each
-    (Taichi's start-up included), and the sum of the task times."""
+    (Taichi's start-up included), the sum of the task times and the mean of each
+    process's first task time."""
     shares = [list(tasks[k::workers]) for k in range(workers)]
     clock = time.perf_counter()
     with _fresh_processes(workers) as pool:
-        times = list(pool.map(_plan_share, shares, [threads] * workers))
-    return time.perf_counter() - clock, float(sum(map(sum, times)))
+        times = [t for t in pool.map(_plan_share, shares, [threads] * workers) if t]
+    return (time.perf_counter() - clock, float(sum(map(sum, times))),
+            float(np.mean([t[0] for t in times])))
 
 
 def _plan_share(tasks: Sequence[Task], threads: int) -> list[float]:
