@@ -249,6 +249,9 @@ def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
                        ("ceiling_first_task_s", "ceiling_planning_s"),
                        ("batch_first_task_s", "batch_planning_s")):
         assert 0 < numbers[key] <= numbers[total], key
+    assert numbers["again_speedup"] == numbers["again_sequential_s"] / numbers["again_batch_s"]
+    assert (tmp_path / "out" / "again" / "results.parquet").exists()
+    assert (tmp_path / "out" / "sequential" / "again" / "results.parquet").exists()
     # The reference wrote what the batch writes, for the same tasks.
     seq = pq.read_table(tmp_path / "out" / "sequential" / "results.parquet").to_pandas()
     ran = pq.read_table(tmp_path / "out" / "results.parquet").to_pandas()

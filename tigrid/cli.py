@@ -674,6 +674,9 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     print(f"  first task of each process (kernel compilation, first imports): one process "
           f"{numbers['first_task_s']:.2f} s, plain processes {numbers['ceiling_first_task_s']:.2f}"
           f" s, LocalCluster workers {numbers['batch_first_task_s']:.2f} s (means)")
+    print(f"  again in the same processes, kernels compiled: one process "
+          f"{numbers['again_sequential_s']:.1f} s, LocalCluster {numbers['again_batch_s']:.1f} s,"
+          f" {numbers['again_speedup']:.2f}x")
     return 0
 
 

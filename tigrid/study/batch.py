@@ -31,6 +31,7 @@ import logging
 import math
 import os
 import shlex
+import shutil
 import signal
 import sys
 import threading
@@ -1037,12 +1038,17 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         (the mean over the processes of 2 and the batch's workers), after Taichi's
         start-up: it pays what every process pays once, the kernels' compilation (Taichi
         builds their IR from their Python and machine code from its offline cache in
-        every process) and the planner's first imports.
+        every process) and the planner's first imports; ``again_sequential_s``,
+        ``again_batch_s`` and ``again_speedup``: the same tasks once more in the same
+        processes, their kernels compiled (1 in its process, 3 on the same cluster, each
+        writing its result files again, into ``sequential/again`` and ``again``): what
+        the engine gains once every process has paid for its kernels, as workers that
+        outlive a batch do (a cluster of one's own, ``--scheduler``).
     """
     out = Path(out_dir)
     (out / "sequential").mkdir(parents=True, exist_ok=True)
     with _fresh_processes(1) as pool:
-        sequential, planning, first = pool.submit(
+        sequential, planning, first, again_sequential = pool.submit(
             _one_process, tasks, out / "sequential", threads).result()
     ceiling, ceiling_planning, ceiling_first = _plain_processes(tasks, workers, threads or 1)
     journal = out / JOURNAL
@@ -1052,14 +1058,19 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         client.wait_for_workers(workers)
         startup = time.perf_counter() - clock
         result = run_batch(tasks, out, client)
-    batch = time.perf_counter() - clock
+        batch = time.perf_counter() - clock
+        shutil.rmtree(out / "again", ignore_errors=True)  # every task runs again
+        again = run_batch(tasks, out / "again", client)
+        clock = time.perf_counter()
+    batch += time.perf_counter() - clock  # and the cluster's stop
     records = Journal(out).read()
     batch_planning = float(sum(r["task_s"] for r in records.values()))
     firsts: dict[str, float] = {}  # the journal keeps the order in which tasks finished
     for record in records.values():
         firsts.setdefault(record["worker"], record["task_s"])
-    if result.failed:
-        raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
+    for ran, where in ((result, out), (again, out / "again")):
+        if ran.failed:
+            raise RuntimeError(f"{ran.failed} task(s) failed: see {where / 'index.html'}")
     return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
             "ceiling_s": ceiling, "batch_s": batch, "speedup": sequential / batch,
             "ceiling_speedup": sequential / ceiling, "startup_s": startup,
@@ -1068,7 +1079,9 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
             "batch_planning_s": batch_planning,
             "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks),
             "first_task_s": first, "ceiling_first_task_s": ceiling_first,
-            "batch_first_task_s": float(np.mean(list(firsts.values())))}
+            "batch_first_task_s": float(np.mean(list(firsts.values()))),
+            "again_sequential_s": again_sequential, "again_batch_s": again.wall_s,
+            "again_speedup": again_sequential / again.wall_s}
 
 
 def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
@@ -1080,10 +1093,11 @@ def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
 
 
 def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None
-                 ) -> tuple[float, float, float]:
+                 ) -> tuple[float, float, float, float]:
     """In a fresh process: Taichi's start-up, the tasks one after the other, then their
-    result files; the wall time of all three, the sum of the task times and the first
-    task's time."""
+    result files; the wall time of all three, the sum of the task times, the first
+    task's time, and the wall time of the tasks and their files once more (into
+    ``out_dir/again``)."""
     from tigrid import runtime
 
     if threads:
@@ -1092,8 +1106,12 @@ def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None
     runtime.ensure_init()
     records = run_sequential(tasks)
     write_outputs(out_dir, tasks, {r["task"]: r for r in records})
-    return (time.perf_counter() - clock, float(sum(r["task_s"] for r in records)),
-            records[0]["task_s"])
+    wall = time.perf_counter() - clock
+    clock = time.perf_counter()
+    (out_dir / "again").mkdir(exist_ok=True)
+    write_outputs(out_dir / "again", tasks, {r["task"]: r for r in run_sequential(tasks)})
+    return (wall, float(sum(r["task_s"] for r in records)), records[0]["task_s"],
+            time.perf_counter() - clock)
 
 
 def _plain_processes(tasks: Sequence[Task], workers: int, threads: int
