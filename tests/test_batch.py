@@ -235,9 +235,9 @@ def test_scheduler_started_outside(tmp_path):
 
 def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
     """bench batch: one process (with the same result files), plain processes, the batch."""
-    files = [_copy(tmp_path, f"m{k}.toml") for k in range(2)]
-    tasks = batch.expand(files, [])
-    numbers = batch.measure_engine(tasks, 2, tmp_path / "out")
+    files = [_copy(tmp_path, f"m{k}.toml") for k in range(3)]
+    tasks = batch.expand(files[:2], [])
+    numbers = batch.measure_engine(tasks, 2, tmp_path / "out", again=batch.expand(files[2:], []))
     assert numbers["tasks"] == 2 and numbers["workers"] == 2
     for key in ("sequential_s", "ceiling_s", "batch_s", "planning_s", "ceiling_planning_s",
                 "batch_planning_s"):
@@ -249,9 +249,14 @@ def test_measure_engine_times_the_same_tasks_three_ways(tmp_path):
                        ("ceiling_first_task_s", "ceiling_planning_s"),
                        ("batch_first_task_s", "batch_planning_s")):
         assert 0 < numbers[key] <= numbers[total], key
+    # End to end: the cluster's start, its batch and its stop; not the second batch.
+    assert numbers["startup_s"] + numbers["tasks_s"] <= numbers["batch_s"]
+    assert numbers["again_tasks"] == 1
     assert numbers["again_speedup"] == numbers["again_sequential_s"] / numbers["again_batch_s"]
-    assert (tmp_path / "out" / "again" / "results.parquet").exists()
-    assert (tmp_path / "out" / "sequential" / "again" / "results.parquet").exists()
+    (again,) = batch.expand(files[2:], [])
+    for where in (tmp_path / "out" / "again", tmp_path / "out" / "sequential" / "again"):
+        assert set(pq.read_table(where / "results.parquet").column("task").to_pylist()) == {
+            again.id}
     # The reference wrote what the batch writes, for the same tasks.
     seq = pq.read_table(tmp_path / "out" / "sequential" / "results.parquet").to_pandas()
     ran = pq.read_table(tmp_path / "out" / "results.parquet").to_pandas()

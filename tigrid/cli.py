@@ -656,8 +656,12 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     files = write_family(args.family, args.seed, args.count,
                          os.path.join(args.output, "scenarios"))
     tasks = batch.expand([str(path) for path in files], [])
+    # The next seeds, for the processes that have their kernels: no cache of the first helps.
+    again = batch.expand([str(path) for path in write_family(
+        args.family, args.seed + args.count, args.count,
+        os.path.join(args.output, "scenarios-again"))], [])
     print(harness.load_line())
-    numbers = batch.measure_engine(tasks, args.workers, args.output)
+    numbers = batch.measure_engine(tasks, args.workers, args.output, again=again)
     print(harness.load_line("end"))
     n = numbers["tasks"]
     print(f"{n} {args.family} tasks on {numbers['workers']} workers (wall time, speed-up over "
@@ -674,9 +678,9 @@ def _cmd_bench_batch(args: argparse.Namespace) -> int:
     print(f"  first task of each process (kernel compilation, first imports): one process "
           f"{numbers['first_task_s']:.2f} s, plain processes {numbers['ceiling_first_task_s']:.2f}"
           f" s, LocalCluster workers {numbers['batch_first_task_s']:.2f} s (means)")
-    print(f"  again in the same processes, kernels compiled: one process "
-          f"{numbers['again_sequential_s']:.1f} s, LocalCluster {numbers['again_batch_s']:.1f} s,"
-          f" {numbers['again_speedup']:.2f}x")
+    print(f"  {numbers['again_tasks']} more tasks (the next seeds) in the same processes, "
+          f"kernels compiled: one process {numbers['again_sequential_s']:.1f} s, LocalCluster "
+          f"{numbers['again_batch_s']:.1f} s, {numbers['again_speedup']:.2f}x")
     return 0
 
 

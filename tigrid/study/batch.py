@@ -1005,10 +1005,12 @@ class Progress:
 
 
 def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLike,
-                   threads: int | None = None) -> dict[str, float]:
-    """Time ``tasks`` three ways (a benchmark; nothing asserts on it). 1 and 2 run in
-    fresh processes, so each pays its own imports and Taichi start-up, and this one
-    never starts Taichi, as under ``tigrid batch`` (see :func:`_first_start_method`).
+                   threads: int | None = None, again: Sequence[Task] = ()
+                   ) -> dict[str, float]:
+    """Time ``tasks`` three ways, then ``again`` two ways (a benchmark; nothing asserts on
+    it). 1 and 2 run in fresh processes, so each pays its own imports and Taichi start-up,
+    and this one never starts Taichi, as under ``tigrid batch`` (see
+    :func:`_first_start_method`).
 
     1. *One process*: one after the other in a fresh process, then the same result
        files as a batch writes (in ``out_dir/sequential``): what a user gets without an
@@ -1021,6 +1023,12 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
     3. *Batch*: :func:`open_cluster` and :func:`run_batch` end to end on a new
        ``LocalCluster`` of ``workers`` processes (cluster start, Taichi on every worker,
        the tasks, the result files, the cluster's stop).
+
+    Then, if given, the tasks ``again`` (other scenarios, so that no cache of the first
+    tasks helps) in the process of 1 after its tasks and on the cluster of 3 after its
+    batch, each with its result files (``out_dir/sequential/again``, ``out_dir/again``):
+    processes that have compiled their kernels and made their first imports, as the
+    workers of a cluster that outlives a batch have (``--scheduler``).
 
     Returns
     -------
@@ -1038,18 +1046,16 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         (the mean over the processes of 2 and the batch's workers), after Taichi's
         start-up: it pays what every process pays once, the kernels' compilation (Taichi
         builds their IR from their Python and machine code from its offline cache in
-        every process) and the planner's first imports; ``again_sequential_s``,
-        ``again_batch_s`` and ``again_speedup``: the same tasks once more in the same
-        processes, their kernels compiled (1 in its process, 3 on the same cluster, each
-        writing its result files again, into ``sequential/again`` and ``again``): what
-        the engine gains once every process has paid for its kernels, as workers that
-        outlive a batch do (a cluster of one's own, ``--scheduler``).
+        every process) and the planner's first imports. With ``again``:
+        ``again_sequential_s`` and ``again_batch_s``, their wall times (tasks and
+        result files), and ``again_speedup``, the first over the second.
     """
+    if not tasks:
+        raise ValueError("measure_engine needs at least one task")
     out = Path(out_dir)
     (out / "sequential").mkdir(parents=True, exist_ok=True)
     with _fresh_processes(1) as pool:
-        sequential, planning, first, again_sequential = pool.submit(
-            _one_process, tasks, out / "sequential", threads).result()
+        one = pool.submit(_one_process, tasks, again, out / "sequential", threads).result()
     ceiling, ceiling_planning, ceiling_first = _plain_processes(tasks, workers, threads or 1)
     journal = out / JOURNAL
     journal.unlink(missing_ok=True)  # every task runs
@@ -1059,29 +1065,38 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         startup = time.perf_counter() - clock
         result = run_batch(tasks, out, client)
         batch = time.perf_counter() - clock
-        shutil.rmtree(out / "again", ignore_errors=True)  # every task runs again
-        again = run_batch(tasks, out / "again", client)
-        clock = time.perf_counter()
-    batch += time.perf_counter() - clock  # and the cluster's stop
+        if result.failed:
+            raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
+        if again:
+            shutil.rmtree(out / "again", ignore_errors=True)  # every task runs
+            rerun = run_batch(again, out / "again", client)
+            if rerun.failed:
+                raise RuntimeError(
+                    f"{rerun.failed} task(s) failed: see {out / 'again' / 'index.html'}")
+        stopping = time.perf_counter()
+    batch += time.perf_counter() - stopping  # the cluster's stop
     records = Journal(out).read()
     batch_planning = float(sum(r["task_s"] for r in records.values()))
-    firsts: dict[str, float] = {}  # the journal keeps the order in which tasks finished
+    # A worker runs one task at a time and its chunks return in the order they ran, the
+    # journal keeps that order: a worker's first record is its first task.
+    firsts: dict[str, float] = {}
     for record in records.values():
         firsts.setdefault(record["worker"], record["task_s"])
-    for ran, where in ((result, out), (again, out / "again")):
-        if ran.failed:
-            raise RuntimeError(f"{ran.failed} task(s) failed: see {where / 'index.html'}")
-    return {"tasks": len(tasks), "workers": workers, "sequential_s": sequential,
-            "ceiling_s": ceiling, "batch_s": batch, "speedup": sequential / batch,
-            "ceiling_speedup": sequential / ceiling, "startup_s": startup,
-            "tasks_s": result.tasks_s, "tasks_speedup": sequential / result.tasks_s,
-            "planning_s": planning, "ceiling_planning_s": ceiling_planning,
-            "batch_planning_s": batch_planning,
-            "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks),
-            "first_task_s": first, "ceiling_first_task_s": ceiling_first,
-            "batch_first_task_s": float(np.mean(list(firsts.values()))),
-            "again_sequential_s": again_sequential, "again_batch_s": again.wall_s,
-            "again_speedup": again_sequential / again.wall_s}
+    numbers = {
+        "tasks": len(tasks), "workers": workers, "sequential_s": one["wall_s"],
+        "ceiling_s": ceiling, "batch_s": batch, "speedup": one["wall_s"] / batch,
+        "ceiling_speedup": one["wall_s"] / ceiling, "startup_s": startup,
+        "tasks_s": result.tasks_s, "tasks_speedup": one["wall_s"] / result.tasks_s,
+        "planning_s": one["planning_s"], "ceiling_planning_s": ceiling_planning,
+        "batch_planning_s": batch_planning,
+        "overhead_per_task_s": (workers * result.tasks_s - batch_planning) / len(tasks),
+        "first_task_s": one["first_task_s"], "ceiling_first_task_s": ceiling_first,
+        "batch_first_task_s": float(np.mean(list(firsts.values())))}
+    if again:
+        numbers |= {"again_tasks": len(again), "again_sequential_s": one["again_s"],
+                    "again_batch_s": rerun.wall_s,
+                    "again_speedup": one["again_s"] / rerun.wall_s}
+    return numbers
 
 
 def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
@@ -1092,12 +1107,12 @@ def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
         workers, mp_context=multiprocessing.get_context("spawn"))
 
 
-def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None
-                 ) -> tuple[float, float, float, float]:
-    """In a fresh process: Taichi's start-up, the tasks one after the other, then their
-    result files; the wall time of all three, the sum of the task times, the first
-    task's time, and the wall time of the tasks and their files once more (into
-    ``out_dir/again``)."""
+def _one_process(tasks: Sequence[Task], again: Sequence[Task], out_dir: Path,
+                 threads: int | None) -> dict[str, float]:
+    """In a fresh process: Taichi's start-up, the tasks one after the other and their
+    result files (``wall_s`` for all three, ``planning_s`` the sum of the task times,
+    ``first_task_s`` the first one's); then, if any, the tasks ``again`` and their files
+    in ``out_dir/again`` (``again_s``)."""
     from tigrid import runtime
 
     if threads:
@@ -1106,12 +1121,15 @@ def _one_process(tasks: Sequence[Task], out_dir: Path, threads: int | None
     runtime.ensure_init()
     records = run_sequential(tasks)
     write_outputs(out_dir, tasks, {r["task"]: r for r in records})
-    wall = time.perf_counter() - clock
-    clock = time.perf_counter()
-    (out_dir / "again").mkdir(exist_ok=True)
-    write_outputs(out_dir / "again", tasks, {r["task"]: r for r in run_sequential(tasks)})
-    return (wall, float(sum(r["task_s"] for r in records)), records[0]["task_s"],
-            time.perf_counter() - clock)
+    numbers = {"wall_s": time.perf_counter() - clock,
+               "planning_s": float(sum(r["task_s"] for r in records)),
+               "first_task_s": records[0]["task_s"]}
+    if again:
+        clock = time.perf_counter()
+        (out_dir / "again").mkdir(exist_ok=True)
+        write_outputs(out_dir / "again", again, {r["task"]: r for r in run_sequential(again)})
+        numbers["again_s"] = time.perf_counter() - clock
+    return numbers
 
 
 def _plain_processes(tasks: Sequence[Task], workers: int, threads: int
