@@ -1065,14 +1065,11 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
         startup = time.perf_counter() - clock
         result = run_batch(tasks, out, client)
         batch = time.perf_counter() - clock
-        if result.failed:
-            raise RuntimeError(f"{result.failed} task(s) failed: see {out / 'index.html'}")
+        _all_finished(result)
         if again:
             shutil.rmtree(out / "again", ignore_errors=True)  # every task runs
             rerun = run_batch(again, out / "again", client)
-            if rerun.failed:
-                raise RuntimeError(
-                    f"{rerun.failed} task(s) failed: see {out / 'again' / 'index.html'}")
+            _all_finished(rerun)
         stopping = time.perf_counter()
     batch += time.perf_counter() - stopping  # the cluster's stop
     records = Journal(out).read()
@@ -1099,6 +1096,13 @@ def measure_engine(tasks: Sequence[Task], workers: int, out_dir: str | os.PathLi
     return numbers
 
 
+def _all_finished(result: BatchResult) -> None:
+    """RuntimeError naming the page of a batch of the bench whose tasks did not all
+    finish."""
+    if result.failed:
+        raise RuntimeError(f"{result.failed} task(s) failed: see {result.paths['html']}")
+
+
 def _fresh_processes(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     """A pool of ``workers`` fresh interpreters (spawned, as Dask starts its workers)."""
     import multiprocessing
@@ -1117,17 +1121,22 @@ def _one_process(tasks: Sequence[Task], again: Sequence[Task], out_dir: Path,
 
     if threads:
         runtime.configure(threads=threads)
+
+    def planned(batch: Sequence[Task], where: Path) -> list[dict]:
+        records = run_sequential(batch)
+        write_outputs(where, batch, {r["task"]: r for r in records})
+        return records
+
     clock = time.perf_counter()
     runtime.ensure_init()
-    records = run_sequential(tasks)
-    write_outputs(out_dir, tasks, {r["task"]: r for r in records})
+    records = planned(tasks, out_dir)
     numbers = {"wall_s": time.perf_counter() - clock,
                "planning_s": float(sum(r["task_s"] for r in records)),
                "first_task_s": records[0]["task_s"]}
     if again:
         clock = time.perf_counter()
         (out_dir / "again").mkdir(exist_ok=True)
-        write_outputs(out_dir / "again", again, {r["task"]: r for r in run_sequential(again)})
+        planned(again, out_dir / "again")
         numbers["again_s"] = time.perf_counter() - clock
     return numbers
 
