@@ -212,13 +212,14 @@ def test_relax_gives_the_same_bits_whatever_the_tile(monkeypatch, tile):
     # downstream ones: the serial sweep's exact bits, on ragged edge tiles too (WIDE).
     from tigrid import runtime
     from tigrid.planning.eikonal import relax
-    from tigrid.planning.eikonal._common import prepare
+    from tigrid.planning.eikonal._common import padded_cells, prepare
 
     runtime.ensure_init()
     speed, source = random_map(WIDE, 11, varying=True)
     problem = prepare(speed, source, (0.7, 1.1))
-    cell_by_cell = relax.RelaxSolver(WIDE, tile=1)  # one cell a tile: plain Gauss-Seidel
-    inst = relax.RelaxSolver(WIDE, tile=tile)
+    cells = padded_cells(WIDE)
+    cell_by_cell = relax.RelaxSolver(cells, tile=1)  # one cell a tile: plain Gauss-Seidel
+    inst = relax.RelaxSolver(cells, tile=tile)
     # After every sweep, not only at the fixed point (which other visiting orders share).
     for sweeps in (1, 2, 3):
         for solver in (cell_by_cell, inst):
@@ -385,7 +386,7 @@ def test_relax_tile_is_at_most_32_cells():
 
     runtime.ensure_init()
     with pytest.raises(ValueError, match="tile must be between 1 and 32 cells, got 33"):
-        RelaxSolver(SQUARE, tile=33)
+        RelaxSolver(10_000, tile=33)
 
 
 def test_return_info_and_solver_enum():
@@ -397,19 +398,49 @@ def test_return_info_and_solver_enum():
     assert info["seconds"] > 0 and T.dtype == np.float64 and T.shape == SQUARE
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
-def test_grids_sharing_a_padded_shape_give_their_own_solve_in_any_order(solver):
-    # 150 x 250 up to 190 x 256 all pad to 192 x 256: each solve there must be the one on
-    # a grid of exactly its shape, whatever larger or smaller grid came before it.
-    shapes = [(190, 256), (150, 250), (190, 200), (151, 256), (190, 256), (150, 250)]
-    for k, shape in enumerate(shapes):
-        speed, source = random_map(shape, 40 + k, varying=True)
-        T, info = solve(speed, source, solver=solver, return_info=True)
-        assert info["solved_shape"] == (192, 256)
-        exact, exact_info = solve(speed, source, solver=solver, exact_shape=True,
-                                  return_info=True)
-        np.testing.assert_array_equal(T, exact)
-        assert info["iterations"] == exact_info["iterations"]
+def test_grids_of_any_shape_share_one_solver_and_give_their_own_solve():
+    # One set of fields and kernels holds every grid: a solve must not depend on the
+    # larger, smaller, wider or narrower grids solved there before it (the same bits in
+    # the reverse order), relax and fmm must agree, and no new shape may compile anything.
+    from tigrid.planning import eikonal
+
+    shapes = [(190, 256), (150, 250), (190, 200), (151, 256), (12, 700), (700, 12)]
+    problems = [(*random_map(shape, 40 + k, varying=True), (0.7, 1.1))
+                for k, shape in enumerate(shapes)] + [(np.ones((1, 1)), (0, 0), (0.7, 1.1))]
+    for solver in SOLVERS:
+        solve(np.ones(shapes[0]), (0, 0), solver=solver)
+    inst = {solver: eikonal._cache[solver] for solver in SOLVERS}
+    results = {}
+    for order in (problems, problems[::-1]):
+        for solver in SOLVERS:
+            for speed, source, spacing in order:
+                T, info = solve(speed, source, spacing, solver=solver, return_info=True)
+                assert eikonal.warm_up(speed.shape, solver) == 0.0
+                previous = results.setdefault((solver, speed.shape), (T, info["iterations"]))
+                np.testing.assert_array_equal(T, previous[0], err_msg=f"{solver} {speed.shape}")
+                assert info["iterations"] == previous[1]
+    assert all(eikonal._cache[solver] is inst[solver] for solver in SOLVERS)
+    for speed, _, _ in problems:
+        assert_same_solution(results["relax", speed.shape][0], results["fmm", speed.shape][0])
+
+
+def test_a_grid_larger_than_the_fields_grows_them(monkeypatch):
+    from tigrid.planning import eikonal
+
+    monkeypatch.setattr(eikonal, "MIN_CELLS", 0)
+    eikonal.clear_cache()
+    try:
+        small_T = solve(*random_map(SQUARE, 1))
+        small = eikonal._cache["relax"]
+        assert small.capacity == (SQUARE[0] + 2) * (SQUARE[1] + 2)
+        speed, source = random_map(STG_SHAPE, 3, varying=True)
+        T = solve(speed, source)
+        grown = eikonal._cache["relax"]
+        assert grown is not small and grown.capacity >= 2 * small.capacity
+        assert_same_solution(T, solve(speed, source, solver="fmm"))
+        np.testing.assert_array_equal(solve(*random_map(SQUARE, 1)), small_T)
+    finally:
+        eikonal.clear_cache()  # the next solve allocates fields of MIN_CELLS again
 
 
 # -- several fronts at once -------------------------------------------------------------
@@ -450,7 +481,8 @@ def test_solve_many_splits_at_the_pack_size(monkeypatch):
     from tigrid.planning import eikonal
 
     problems = [p for p in _many_problems() if p[2] == (1.0, 1.0) and p[0].shape != STG_SHAPE]
-    monkeypatch.setattr(eikonal, "PACK_CELLS", 192 * 192)
+    # SQUARE and WIDE stacked: (96 + 1 + 70) x 131 cells fit; a second SQUARE below does not
+    monkeypatch.setattr(eikonal, "PACK_CELLS", 200 * 131)
     packs = eikonal.pack_shapes([p[0].shape for p in problems], [p[2] for p in problems])
     assert [members for members, _ in packs] == [[0, 1], [2]]
     for (speed, source, spacing), T in zip(problems, eikonal.solve_many(problems), strict=True):

@@ -204,7 +204,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     Planned
         The plan (one entry per scenario object, in scenario order; ``settings`` as used;
         ``timings`` in seconds (``warmup_s``: Taichi's start-up, the JIT compilation of
-        the trace, reachability and STG kernels and of the solvers for new grid shapes,
+        the trace, reachability, STG and solver kernels (once per process and variant),
         kept apart from the planning stages and from ``total_s``; ``profile_s`` and
         ``verify_s`` add up the wall time of each robot's profile stages and checks, which
         robots planned side by side run at once) and each object's legs.
@@ -386,7 +386,8 @@ def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
 def _solve_fronts(fronts: list[_Front], settings: Settings,
                   timings: dict[str, float]) -> list[np.ndarray]:
     """The arrival-time fields of ``fronts`` in one :func:`eikonal.solve_many` (on this
-    thread: Taichi's), with the compilation of new shapes kept apart in ``warmup_s``."""
+    thread: Taichi's), with the compilation of a new kernel variant kept apart in
+    ``warmup_s``."""
     if not fronts:
         return []
     solver = settings.solver.value

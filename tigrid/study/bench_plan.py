@@ -103,7 +103,7 @@ def _fleet_row(scenario: Scenario, repeats: int, profile: str | None,
             progress(f"{label}, run {k + 1}/{repeats}")
         clock = time.perf_counter()
         result = plan(scenario, profile=profile).plan
-        # Compiling the solvers for a grid shape met first here is warm-up, not planning.
+        # Compiling a solver variant met first here is warm-up, not planning.
         planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
         clock = time.perf_counter()
         violations = verify_plan(scenario, result)

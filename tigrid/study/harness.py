@@ -183,7 +183,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
 
         def solve():
             T, info = eikonal_solve(speed, source, spacing, solver=case.solver,
-                                    return_info=True, exact_shape=True, out=out)
+                                    return_info=True, out=out)
             return T, info["iterations"]
 
     clock = time.perf_counter()

@@ -22,11 +22,15 @@ import numpy as np
 
 SOLVERS = ("relax", "fmm")
 
-# (solver, shape) -> solver instance (fields are allocated once per shape); ("pack",
-# shape) -> the numpy arrays of solve_many's packs of that shape.
+# solver name -> its instance (fields of some capacity, kernels compiled for them);
+# "pack" -> solve_many's speed and arrival-time buffers (flat numpy arrays).
 _cache: dict = {}
 # solve_many packs fronts into fields of at most this many cells (16 bytes each: T and h).
 PACK_CELLS = 1 << 21
+# A solver's first fields hold at least this many cells, so that planning does not outgrow
+# them: a pack with its halo fits (unless its grids are under 8 cells wide). A larger grid
+# replaces them (and compiles again).
+MIN_CELLS = PACK_CELLS + PACK_CELLS // 8
 
 
 def _solver_name(solver) -> str:
@@ -37,9 +41,12 @@ def _solver_name(solver) -> str:
 
 
 def _instance(name: str, shape: tuple[int, int]):
-    key = (name, shape)
-    inst = _cache.get(key)
-    if inst is None:
+    """The solver ``name`` with fields that hold a grid of ``shape`` (grown if need be)."""
+    from tigrid.planning.eikonal._common import padded_cells
+
+    cells = padded_cells(shape)
+    inst = _cache.get(name)
+    if inst is None or inst.capacity < cells:
         from tigrid import runtime
 
         runtime.ensure_init()
@@ -47,25 +54,14 @@ def _instance(name: str, shape: tuple[int, int]):
             from tigrid.planning.eikonal.relax import RelaxSolver as cls
         else:
             from tigrid.planning.eikonal.fmm import FMMSolver as cls
-        inst = _cache[key] = cls(shape)
+        capacity = max(cells, MIN_CELLS, 2 * inst.capacity if inst is not None else 0)
+        if inst is not None:
+            inst.close()
+        inst = _cache[name] = cls(capacity)
     return inst
 
 
-def padded_shape(shape: tuple[int, int]) -> tuple[int, int]:
-    """The shape a grid is solved on: each side rounded up to the next size of the ladder
-    64, 96, 128, 192, 256, 384, ... (powers of two and 1.5 times powers of two)."""
-
-    def up(n: int) -> int:
-        size = 64
-        while size < n:
-            size = size * 3 // 2 if size & (size - 1) == 0 else size * 4 // 3
-        return size
-
-    return up(shape[0]), up(shape[1])
-
-
-def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False,
-          exact_shape=False, out=None):
+def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False, out=None):
     """Arrival time of the front started at ``source``.
 
     Parameters
@@ -79,15 +75,8 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     solver : {"relax", "fmm"}
         Parallel relaxation or serial fast marching; same equations, same result.
     return_info : bool
-        Also return ``{"solver", "iterations", "seconds", "shape", "solved_shape"}``
-        (``solved_shape``: after padding, see ``exact_shape``); iterations are
+        Also return ``{"solver", "iterations", "seconds", "shape"}``; iterations are
         sweeps for relax (the last one changed nothing), heap pops for fmm.
-    exact_shape : bool
-        Solve on fields of exactly this shape. By default the grid is padded with
-        forbidden cells up to :func:`padded_shape`: Taichi compiles a solver's kernels
-        for every new field shape (about a second), and the planner's grids come in
-        many shapes. Padding changes no value (a forbidden cell is what the edge of the
-        grid already is). Benchmarks time the exact shape.
     out : (n, m) float64 ndarray, optional
         Where to write ``T`` (C-contiguous, writeable), as numpy's ``out=``: for callers
         that solve grids of one shape again and again. A fresh array otherwise; one of
@@ -107,7 +96,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     if out is not None:
         check_out(out, problem.shape)
     start = time.perf_counter()
-    T, iterations, solved_shape = _solve_prepared(name, problem, exact_shape, out)
+    T, iterations = _solve_prepared(name, problem, out)
     if not return_info:
         return T
     info = {
@@ -115,7 +104,6 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         "iterations": int(iterations),
         "seconds": time.perf_counter() - start,
         "shape": problem.shape,
-        "solved_shape": solved_shape,
     }
     return T, info
 
@@ -137,8 +125,8 @@ def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
     Notes
     -----
     ``relax`` stacks the fronts that share a spacing along axis 0 into one field of at
-    most :data:`PACK_CELLS` cells (:func:`pack_shapes`), each followed by a row of
-    forbidden cells, and relaxes them in one run: each sweep is one launch over every
+    most :data:`PACK_CELLS` cells (:func:`pack_shapes`), a row of forbidden cells
+    between two, and relaxes them in one run: each sweep is one launch over every
     front, so the parallel schedule has tiles for every thread where one planning grid is
     too small for it. Nothing crosses a forbidden cell (it is what the edge of a grid is),
     the relaxation's values do not depend on how a sweep is cut into tiles, and a front
@@ -156,8 +144,6 @@ def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
         if len(members) == 1:
             out[members[0]] = _solve_prepared(name, prepared[members[0]])[0]
             continue
-        # The pack's arrays are kept per shape: fresh ones of this size cost more in page
-        # faults than the solve's own loads and stores.
         speed, field = _pack_buffers(shape)
         speed.fill(0.0)
         offsets, row = [], 0
@@ -183,49 +169,44 @@ def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
 def pack_shapes(shapes, spacings) -> list[tuple[list[int], tuple[int, int]]]:
     """How :func:`solve_many` packs fronts of these ``shapes`` and ``spacings``: per field,
     the indices of its fronts and the field's shape (a field of one front is that front's
-    own padded shape)."""
+    own shape)."""
     out = []
     for spacing in dict.fromkeys(spacings):
-        rows = cols = 0
+        rows = cols = 0  # of the pack so far, with a forbidden row after each front
         members: list[int] = []
         for k in (k for k, other in enumerate(spacings) if other == spacing):
             n, m = shapes[k]
-            grown = padded_shape((rows + n + 1, max(cols, m)))
-            if members and grown[0] * grown[1] > PACK_CELLS:
-                out.append((members, _pack_shape(members, rows, cols, shapes)))
+            if members and (rows + n) * max(cols, m) > PACK_CELLS:
+                out.append((members, (rows - 1, cols)))
                 rows = cols = 0
                 members = []
             members.append(k)
             rows, cols = rows + n + 1, max(cols, m)
-        out.append((members, _pack_shape(members, rows, cols, shapes)))
+        out.append((members, (rows - 1, cols)))
     return out
 
 
 def _pack_buffers(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """The speed and arrival-time arrays of packs of ``shape`` (allocated once)."""
-    key = ("pack", shape)
-    if key not in _cache:
-        _cache[key] = (np.zeros(shape), np.empty(shape))
-    return _cache[key]
-
-
-def _pack_shape(members, rows, cols, shapes) -> tuple[int, int]:
-    return padded_shape(shapes[members[0]]) if len(members) == 1 else padded_shape((rows, cols))
+    """Speed and arrival-time arrays of ``shape`` for a pack: views of two flat buffers
+    kept from pack to pack (grown when too small), because fresh arrays of this size cost
+    more in page faults than the solve's own loads and stores."""
+    cells = shape[0] * shape[1]
+    buffers = _cache.get("pack")
+    if buffers is None or buffers[0].size < cells:
+        size = max(cells, PACK_CELLS)
+        buffers = _cache["pack"] = (np.zeros(size), np.empty(size))
+    return tuple(b[:cells].reshape(shape) for b in buffers)
 
 
 def _packs(prepared):
     return pack_shapes([p.shape for p in prepared], [(p.hx, p.hy) for p in prepared])
 
 
-def _solve_prepared(name: str, problem, exact_shape: bool = False,
-                    out: np.ndarray | None = None):
-    """:func:`solve` of a validated problem: (T, iterations, the shape solved on)."""
-    shape = problem.shape
-    # On a padded grid the problem fills the low corner; the rest is forbidden.
-    solved = shape if exact_shape else padded_shape(shape)
-    inst = _instance(name, solved)
+def _solve_prepared(name: str, problem, out: np.ndarray | None = None):
+    """:func:`solve` of a validated problem: (T, iterations)."""
+    inst = _instance(name, problem.shape)
     iterations = inst.solve(problem)
-    return inst.result(np.empty(shape) if out is None else out), iterations, solved
+    return inst.result(np.empty(problem.shape) if out is None else out), iterations
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:
@@ -234,28 +215,39 @@ def warm_up_many(shapes, spacings, solver="relax") -> float:
     name = _solver_name(solver)
     if name != "relax":
         return sum(warm_up(shape, name) for shape in shapes)
-    return sum(warm_up(shape, name, exact_shape=True) for _, shape in pack_shapes(shapes, spacings))
+    return sum(warm_up(shape, name) for _, shape in pack_shapes(shapes, spacings))
 
 
-def warm_up(shape: tuple[int, int], solver="relax", *, exact_shape: bool = False) -> float:
-    """Allocate and compile ``solver`` for grids of ``shape`` unless done already.
+def warm_up(shape: tuple[int, int], solver="relax") -> float:
+    """Compile what ``solver`` runs on a grid of ``shape`` (and grow its fields to hold
+    one) unless done already.
 
-    Returns the seconds it took (0.0 when the solver was ready): callers that time their
-    solves keep Taichi's JIT compilation apart with it.
+    The kernels do not depend on the grid's shape: a process compiles them once, in
+    two or three variants by size (loops on one thread or all, the sweep of one worker
+    or of the ready queue). Returns the seconds it took (0.0 when the solver was ready):
+    callers that time their solves keep Taichi's JIT compilation apart with it.
     """
+    from tigrid.planning.eikonal._common import padded_cells
+
     name = _solver_name(solver)
     shape = (int(shape[0]), int(shape[1]))
-    if (name, shape if exact_shape else padded_shape(shape)) in _cache:
+    inst = _cache.get(name)
+    if (inst is not None and inst.capacity >= padded_cells(shape)
+            and inst.variant(shape) in inst.compiled):
         return 0.0
     start = time.perf_counter()
-    solve(np.ones(shape), (0, 0), solver=name, exact_shape=exact_shape)
+    solve(np.ones(shape), (0, 0), solver=name)
     return time.perf_counter() - start
 
 
 def clear_cache() -> None:
-    """Drop the cached per-shape solvers (their fields are freed with them)."""
+    """Drop the solvers' fields and the pack buffers (a later solve allocates and
+    compiles again)."""
+    for key, value in _cache.items():
+        if key != "pack":
+            value.close()
     _cache.clear()
 
 
-__all__ = ["solve", "solve_many", "pack_shapes", "padded_shape", "warm_up", "warm_up_many",
-           "SOLVERS", "PACK_CELLS", "clear_cache"]
+__all__ = ["solve", "solve_many", "pack_shapes", "warm_up", "warm_up_many", "SOLVERS",
+           "PACK_CELLS", "clear_cache"]

@@ -3,8 +3,9 @@ the grid fields and the way results leave.
 
 Grid storage: every solver keeps ``T`` (arrival time) and ``h`` (slowness 1/speed,
 ``inf`` on forbidden cells) on the grid padded by one halo cell per side, so cell
-``(i, j)`` lives at ``[i + 1, j + 1]`` and the halo (``T = h = inf``) removes every
-bounds test from the update. ``inf`` in ``T`` means "not reached (yet)".
+``(i, j)`` lives at padded ``(i + 1, j + 1)`` and the halo (``T = h = inf``) removes every
+bounds test from the update; the padded grid is stored row by row in flat fields that
+hold grids of any shape (:class:`GridSolver`). ``inf`` in ``T`` means "not reached (yet)".
 """
 
 import math
@@ -203,24 +204,59 @@ def godunov_update(a: ti.f64, b: ti.f64, h: ti.f64, hx: ti.f64, hy: ti.f64,
     return ti.select(d >= ha, a + ha, ti.select(-d >= hb, b + hb, t2))
 
 
+def padded_cells(shape: tuple[int, int]) -> int:
+    """Cells of a grid of ``shape`` with its halo: what a solver's fields must hold."""
+    return (shape[0] + 2) * (shape[1] + 2)
+
+
 @ti.data_oriented
 class GridSolver:
-    """Fields on one padded grid shape; subclasses add the solver's own state."""
+    """Fields of ``capacity`` cells that hold one padded grid at a time, of any shape up to
+    that many cells; subclasses add the solver's own state (:meth:`_place`).
 
-    def __init__(self, shape: tuple[int, int]):
-        n, m = shape
-        self.shape = (n, m)
-        self.n, self.m = n, m
-        self.T = ti.field(ti.f64, shape=(n + 2, m + 2))
-        self.h = ti.field(ti.f64, shape=(n + 2, m + 2))
-        # Outside the halo around the low corner of this shape, T and h are inf (the
-        # fields start at 0: the first load writes every cell). A load rewrites that
-        # corner and the problem's own, so a problem smaller than the padded grid costs
-        # its own cells, not the grid's.
-        self._extent = (n, m)
-        # Taichi 1.7 gives each CPU thread a chunk of >= 512 iterations: a shorter loop
-        # runs on one thread anyway, and serialised it skips the thread-pool wake-up.
-        self.serial = n + 2 < 1024
+    The kernels do not depend on the grid's shape: cell ``(i, j)`` of the padded grid of
+    the problem loaded last lives at ``i * W + j`` of the flat fields, ``W = m + 2``, and
+    the shape (``dims``) and the spacing's constants (``consts``, see
+    :func:`root_constants`) are read from fields that the load writes. So Taichi compiles
+    them once per process (and per capacity, which grows rarely), not once per grid shape
+    as it would for fields sized to a grid (about half a second each with the offline
+    cache warm, a second without).
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = capacity
+        self._builder = ti.FieldsBuilder()
+        self.T = self._field(ti.f64, capacity)
+        self.h = self._field(ti.f64, capacity)
+        self.dims = self._field(ti.i32, 2)  # n, m of the problem loaded
+        self.consts = self._field(ti.f64, 5)  # hx, hy, s, c1, c2 of its spacing
+        self._place()
+        self._tree = self._builder.finalize()
+        # What has been compiled (see variant): warm_up's test for "nothing to do".
+        self.compiled: set = set()
+
+    def _field(self, dtype, size: int):
+        field = ti.field(dtype)
+        self._builder.dense(ti.i, size).place(field)
+        return field
+
+    def _place(self) -> None:
+        """Hook: allocate the solver's own fields with :meth:`_field`."""
+
+    def close(self) -> None:
+        """Free the fields (the instance is unusable afterwards)."""
+        self._tree.destroy()
+
+    @staticmethod
+    def serial(shape: tuple[int, int]) -> bool:
+        """Whether the loads and stores of a grid of ``shape`` run on one thread: Taichi
+        1.7 gives each CPU thread a chunk of >= 512 iterations, so a shorter loop runs on
+        one thread anyway, and serialised it skips the thread-pool wake-up."""
+        return shape[0] + 2 < 1024
+
+    def variant(self, shape: tuple[int, int]):
+        """The compiled code a solve of ``shape`` runs (its kernels' template values)."""
+        return self.serial(shape)
 
     # Row-parallel loops with a contiguous inner loop: about twice as fast as a struct-for.
     # One launch for everything (a launch with array arguments costs ~0.1 ms here).
@@ -231,27 +267,36 @@ class GridSolver:
         si: ti.types.ndarray(dtype=ti.i32, ndim=1),
         sj: ti.types.ndarray(dtype=ti.i32, ndim=1),
         st: ti.types.ndarray(dtype=ti.f64, ndim=1),
-        rows: ti.i32,
-        cols: ti.i32,
+        hx: ti.f64,
+        hy: ti.f64,
+        s: ti.f64,
+        c1: ti.f64,
+        c2: ti.f64,
+        serial: ti.template(),
     ):
-        ti.loop_config(serialize=self.serial)
-        for i in range(rows):
-            for j in range(cols):
+        n, m = speed.shape[0], speed.shape[1]
+        self.dims[0], self.dims[1] = n, m
+        self.consts[0], self.consts[1], self.consts[2] = hx, hy, s
+        self.consts[3], self.consts[4] = c1, c2
+        W = m + 2
+        ti.loop_config(serialize=serial)
+        for i in range(n + 2):
+            for j in range(W):
                 hv = INF
-                if 1 <= i <= speed.shape[0] and 1 <= j <= speed.shape[1]:
+                if 1 <= i <= n and 1 <= j <= m:
                     f = speed[i - 1, j - 1]
                     if f > 0:
                         hv = 1.0 / f
-                self.h[i, j] = hv
-                self.T[i, j] = INF
-        self._reset_state()
+                self.h[i * W + j] = hv
+                self.T[i * W + j] = INF
+        self._reset_state(serial)
         ti.loop_config(serialize=True)  # a few cells (a goal line at most, as a rule)
         for k in range(si.shape[0]):  # after the loops above (tasks run in order)
-            self.T[si[k] + 1, sj[k] + 1] = st[k]
+            self.T[(si[k] + 1) * W + sj[k] + 1] = st[k]
             self._seeded(si[k], sj[k])
 
     @ti.func
-    def _reset_state(self):
+    def _reset_state(self, serial: ti.template()):
         """Hook: a solver's own per-solve state (a top-level loop, or nothing)."""
         pass
 
@@ -261,24 +306,30 @@ class GridSolver:
         pass
 
     @ti.kernel
-    def _store(self, out: ti.types.ndarray(dtype=ti.f64, ndim=2)):
-        ti.loop_config(serialize=self.serial)
+    def _store(self, out: ti.types.ndarray(dtype=ti.f64, ndim=2), serial: ti.template()):
+        W = out.shape[1] + 2
+        ti.loop_config(serialize=serial)
         for i in range(out.shape[0]):
             for j in range(out.shape[1]):
-                out[i, j] = self.T[i + 1, j + 1]
+                out[i, j] = self.T[(i + 1) * W + j + 1]
 
     def load(self, problem: Problem) -> None:
-        """Shared initialisation: slowness, T = inf, then the seeds. A speed array
-        smaller than the grid fills its low corner; the rest is forbidden."""
-        n, m = problem.shape
-        rows, cols = max(n, self._extent[0]) + 2, max(m, self._extent[1]) + 2
-        self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t, rows, cols)
-        self._extent = (n, m)
+        """Shared initialisation: the shape and spacing, slowness, T = inf, then the seeds
+        (``problem`` must fit: :func:`padded_cells` at most ``capacity``)."""
+        if padded_cells(problem.shape) > self.capacity:
+            raise ValueError(f"a grid of shape {problem.shape} needs "
+                             f"{padded_cells(problem.shape)} cells, these fields hold "
+                             f"{self.capacity}")
+        self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t, problem.hx,
+                   problem.hy, *root_constants(problem.hx, problem.hy),
+                   self.serial(problem.shape))
+        self.shape = problem.shape
+        self.compiled.add(self.variant(problem.shape))
 
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Shared finalisation: arrival times, inf where the front never arrived (into
-        ``out``, float64 C-contiguous, when given: the grid's low corner of its shape)."""
+        """Shared finalisation: arrival times of the problem loaded last, inf where the
+        front never arrived (into ``out``, float64 C-contiguous of its shape, when given)."""
         if out is None:
             out = np.empty(self.shape, dtype=np.float64)
-        self._store(out)
+        self._store(out, self.serial(self.shape))
         return out

@@ -10,24 +10,24 @@ binary min-heap keyed by T, with each cell's heap position stored for decrease-k
 
 import taichi as ti
 
-from tigrid.planning.eikonal._common import INF, GridSolver, Problem, godunov_update, root_constants
+from tigrid.planning.eikonal._common import INF, GridSolver, Problem, godunov_update
 
 FAR_AWAY, NARROW_BAND, ALIVE = 0, 1, 2
 
 
 @ti.data_oriented
 class FMMSolver(GridSolver):
-    """Fields and the marching kernel for one grid shape (cached by the caller)."""
+    """Fields and the marching kernel for grids of up to ``capacity`` padded cells (one
+    instance per process, kept by the caller)."""
 
-    def __init__(self, shape: tuple[int, int]):
-        super().__init__(shape)
-        self.W = self.m + 2  # row length of the padded grid; flat index c = i * W + j
-        cells = (self.n + 2) * self.W
-        self.state = ti.field(ti.i8, shape=cells)
-        self.pos = ti.field(ti.i32, shape=cells)
-        self.heap_t = ti.field(ti.f64, shape=self.n * self.m + 2)
-        self.heap_c = ti.field(ti.i32, shape=self.n * self.m + 2)
-        self.pops = ti.field(ti.i32, shape=())
+    def _place(self) -> None:
+        # Per padded cell c = i * W + j: its state and its slot in the heap; the heap
+        # holds at most every unpadded cell.
+        self.state = self._field(ti.i8, self.capacity)
+        self.pos = self._field(ti.i32, self.capacity)
+        self.heap_t = self._field(ti.f64, self.capacity)
+        self.heap_c = self._field(ti.i32, self.capacity)
+        self.pops = self._field(ti.i32, 1)
 
     @ti.func
     def _sift_up(self, k, t, c):
@@ -73,13 +73,14 @@ class FMMSolver(GridSolver):
         self.pos[c] = k
 
     @ti.func
-    def _reset_state(self):
-        ti.loop_config(serialize=self.serial)
-        for c in range((self.n + 2) * self.W):
-            i = c // self.W
-            j = c % self.W
+    def _reset_state(self, serial: ti.template()):
+        n, W = self.dims[0], self.dims[1] + 2
+        ti.loop_config(serialize=serial)
+        for c in range((n + 2) * W):
+            i = c // W
+            j = c % W
             s = ti.i8(FAR_AWAY)
-            if i == 0 or i == self.n + 1 or j == 0 or j == self.W - 1:
+            if i == 0 or i == n + 1 or j == 0 or j == W - 1:
                 s = ti.i8(ALIVE)  # the halo never enters the band
             self.state[c] = s
 
@@ -89,22 +90,20 @@ class FMMSolver(GridSolver):
         si: ti.types.ndarray(dtype=ti.i32, ndim=1),
         sj: ti.types.ndarray(dtype=ti.i32, ndim=1),
         src: ti.types.ndarray(dtype=ti.i32, ndim=1),
-        hx: ti.f64,
-        hy: ti.f64,
-        s: ti.f64,
-        c1: ti.f64,
-        c2: ti.f64,
     ):
         ti.loop_config(serialize=True)
         for _ in range(1):
+            W = self.dims[1] + 2
+            hx, hy, s = self.consts[0], self.consts[1], self.consts[2]
+            c1, c2 = self.consts[3], self.consts[4]
             size = 0
             for k in range(si.shape[0]):
-                c = (si[k] + 1) * self.W + sj[k] + 1
+                c = (si[k] + 1) * W + sj[k] + 1
                 if src[k]:
                     self.state[c] = ti.i8(ALIVE)
                 else:
                     self.state[c] = ti.i8(NARROW_BAND)
-                    self._sift_up(size, self.T[si[k] + 1, sj[k] + 1], c)
+                    self._sift_up(size, self.T[c], c)
                     size += 1
             pops = 0
             while size > 0:
@@ -114,32 +113,27 @@ class FMMSolver(GridSolver):
                     self._sift_down(size, self.heap_t[size], self.heap_c[size])
                 self.state[c] = ti.i8(ALIVE)
                 pops += 1
-                i = c // self.W
-                j = c % self.W
                 for d in ti.static(range(4)):
                     di, dj = ti.static(((-1, 0), (1, 0), (0, -1), (0, 1))[d])
-                    ni = i + di
-                    nj = j + dj
-                    nc = c + di * self.W + dj
+                    nc = c + di * W + dj
                     st = self.state[nc]
-                    hn = self.h[ni, nj]
+                    hn = self.h[nc]
                     if st != ALIVE and hn < INF:
-                        a = ti.min(self.T[ni - 1, nj], self.T[ni + 1, nj])
-                        b = ti.min(self.T[ni, nj - 1], self.T[ni, nj + 1])
+                        a = ti.min(self.T[nc - W], self.T[nc + W])
+                        b = ti.min(self.T[nc - 1], self.T[nc + 1])
                         t = godunov_update(a, b, hn, hx, hy, s, c1, c2)
-                        if t < self.T[ni, nj]:
-                            self.T[ni, nj] = t
+                        if t < self.T[nc]:
+                            self.T[nc] = t
                             if st == NARROW_BAND:
                                 self._sift_up(self.pos[nc], t, nc)
                             else:
                                 self.state[nc] = ti.i8(NARROW_BAND)
                                 self._sift_up(size, t, nc)
                                 size += 1
-            self.pops[None] = pops
+            self.pops[0] = pops
 
     def solve(self, problem: Problem) -> int:
         """March until the band is empty; returns the heap pops."""
         self.load(problem)
-        self._march(problem.seed_i, problem.seed_j, problem.seed_src, problem.hx, problem.hy,
-                    *root_constants(problem.hx, problem.hy))
-        return int(self.pops[None])
+        self._march(problem.seed_i, problem.seed_j, problem.seed_src)
+        return int(self.pops[0])

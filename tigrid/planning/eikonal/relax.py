@@ -46,7 +46,6 @@ Backends without safe spinning between threads (GPUs) launch the same tile code 
 per tile-anti-diagonal instead: the same dependency order, hence the same values.
 """
 
-import numpy as np
 import taichi as ti
 
 from tigrid import runtime
@@ -54,7 +53,6 @@ from tigrid.planning.eikonal._common import (
     GridSolver,
     Problem,
     godunov_update,
-    root_constants,
     smaller,
 )
 
@@ -75,58 +73,74 @@ MIN_PARALLEL_TILES = 1500
 STRIP = 4
 # Sweep directions (row step, column step), cycled.
 DIRECTIONS = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+# The dataflow's counters, a cache line (16 int32) apart in one field.
+HEAD, TAIL, EXITED, CHANGED = 0, 16, 32, 48
+
+
+def tiles(shape: tuple[int, int], tile: int = TILE) -> tuple[int, int]:
+    """Tiles of ``tile x tile`` cells along each axis of a grid of ``shape``."""
+    return -(-shape[0] // tile), -(-shape[1] // tile)
+
+
+def most_tiles(capacity: int, tile: int) -> int:
+    """The most tiles of any grid whose padded grid has at most ``capacity`` cells: with
+    ``(n + 2)(m + 2) <= C``, ``ceil(n / B) ceil(m / B) <= nm / B^2 + (n + m) / B + 1`` and
+    ``nm <= C``, ``n + m <= C / 2``."""
+    return capacity // (tile * tile) + capacity // (2 * tile) + 2
 
 
 @ti.data_oriented
 class RelaxSolver(GridSolver):
-    """Fields and kernels for one grid shape (cached by the caller)."""
+    """Fields and kernels for grids of up to ``capacity`` padded cells, of any shape (one
+    instance per process and tile size, kept by the caller)."""
 
-    def __init__(self, shape: tuple[int, int], tile: int = TILE, group: int = GROUP):
-        super().__init__(shape)
+    def __init__(self, capacity: int, tile: int = TILE, group: int = GROUP):
         if not 1 <= tile <= 32:
             raise ValueError(f"tile must be between 1 and 32 cells, got {tile}")
         self.tile = tile
         self.group = group
-        self.nI = -(-self.n // tile)
-        self.nJ = -(-self.m // tile)
-        self.n_tiles = self.nI * self.nJ
-        self.nU = -(-self.nI // group)  # blocks of group x group tiles
-        self.nV = -(-self.nJ // group)
-        self.n_blocks = self.nU * self.nV
-        tiles = (self.nI, self.nJ)
-        self.dirty = ti.field(ti.i32, shape=tiles)
-        # upstream blocks finished this sweep
-        self.pending = ti.field(ti.i32, shape=(self.nU, self.nV))
+        self.epoch = 0  # sweeps ever run on this instance: the slot epochs never reset
+        super().__init__(capacity)
+        self.counters[TAIL] = 1  # slot 0 is always the sweep's first block
+
+    def _place(self) -> None:
+        most = most_tiles(self.capacity, self.tile)  # and at least as many blocks
+        # Per tile I * nJ + J: relax it this sweep.
+        self.dirty = self._field(ti.i32, most)
+        # Per block U * nV + V: its upstream blocks finished this sweep.
+        self.pending = self._field(ti.i32, most)
         # The ready queue: slot k holds the k-th block to become ready (sweep coordinates
         # packed as U' * nV + V'); a slot is valid / claimed when its epoch is this sweep's.
-        self.ready = ti.field(ti.i32, shape=self.n_blocks)
-        self.ready_epoch = ti.field(ti.i32, shape=self.n_blocks)
-        self.claim_epoch = ti.field(ti.i32, shape=self.n_blocks)
-        self.head = ti.field(ti.i32, shape=())
-        self.tail = ti.field(ti.i32, shape=())
-        self.exited = ti.field(ti.i32, shape=())
-        self.changed = ti.field(ti.i32, shape=())  # tiles that changed, summed over sweeps
-        self.tail[None] = 1  # slot 0 is always the sweep's first block
-        order, starts = self._wavefront_order(self.nI, self.nJ)
-        self.diag_starts = starts
-        self.order = ti.field(ti.i32, shape=self.n_tiles)
-        self.order.from_numpy(order[:, 0] * self.nJ + order[:, 1])
-        self.epoch = 0  # sweeps ever run on this instance: the slot epochs never reset
+        self.ready = self._field(ti.i32, most)
+        self.ready_epoch = self._field(ti.i32, most)
+        self.claim_epoch = self._field(ti.i32, most)
+        self.counters = self._field(ti.i32, CHANGED + 16)  # CHANGED: summed over sweeps
 
-    @staticmethod
-    def _wavefront_order(nI: int, nJ: int):
-        """Tiles (sweep coordinates) by anti-diagonal, and where each diagonal starts."""
-        order, starts = [], [0]
-        for k in range(nI + nJ - 1):
-            for i in range(max(0, k - nJ + 1), min(k, nI - 1) + 1):
-                order.append((i, k - i))
-            starts.append(len(order))
-        return np.array(order, dtype=np.int32), starts
+    def variant(self, shape: tuple[int, int]):
+        nI, nJ = tiles(shape, self.tile)
+        return self.serial(shape), nI * nJ >= MIN_PARALLEL_TILES
+
+    # -- the grid loaded ---------------------------------------------------------------------
+
+    @ti.func
+    def _grid(self):
+        """(n, m, nI, nJ, nU, nV) of the grid loaded: cells, tiles and blocks per axis."""
+        B = ti.static(self.tile)
+        G = ti.static(self.group)
+        n, m = self.dims[0], self.dims[1]
+        nI = (n + B - 1) // B
+        nJ = (m + B - 1) // B
+        return ti.Vector([n, m, nI, nJ, (nI + G - 1) // G, (nJ + G - 1) // G])
+
+    @ti.func
+    def _spacing(self):
+        """(hx, hy, s, c1, c2) of the grid loaded (see root_constants)."""
+        return ti.Vector([self.consts[k] for k in ti.static(range(5))], dt=ti.f64)
 
     # -- one tile ----------------------------------------------------------------------------
 
     @ti.func
-    def _relax_tile(self, I, J, si, sj, hx, hy, s, c1, c2):
+    def _relax_tile(self, I, J, si, sj, g, c):
         """Gauss-Seidel over tile (I, J) in the sweep order; returns change flags:
         1 any change, 2/4 its low/high row edge changed, 8/16 its low/high column edge.
 
@@ -138,21 +152,22 @@ class RelaxSolver(GridSolver):
         B = ti.static(self.tile)
         i_lo = 1 + I * B
         j_lo = 1 + J * B
-        bi = ti.min(B, self.n - I * B)
-        bj = ti.min(B, self.m - J * B)
+        bi = ti.min(B, g[0] - I * B)
+        bj = ti.min(B, g[1] - J * B)
         i0 = ti.select(si > 0, i_lo, i_lo + bi - 1)
         j0 = ti.select(sj > 0, j_lo, j_lo + bj - 1)
+        W = g[1] + 2
         rows = ti.u32(0)  # bit k: row i0 + si k changed
         cols = ti.u32(0)  # bit l: column j0 + sj l changed
         strips = bi // STRIP
         for k in range(strips):
-            r, c = self._relax_strip(STRIP, k * STRIP, i0, j0, bj, si, sj, hx, hy, s, c1, c2)
+            r, q = self._relax_strip(STRIP, k * STRIP, i0, j0, bj, W, si, sj, c)
             rows |= r
-            cols |= c
+            cols |= q
         for k in range(strips * STRIP, bi):
-            r, c = self._relax_strip(1, k, i0, j0, bj, si, sj, hx, hy, s, c1, c2)
+            r, q = self._relax_strip(1, k, i0, j0, bj, W, si, sj, c)
             rows |= r
-            cols |= c
+            cols |= q
         first_i, last_i = rows & 1, (rows >> ti.u32(bi - 1)) & 1
         first_j, last_j = cols & 1, (cols >> ti.u32(bj - 1)) & 1
         flags = ti.u32(rows != 0)
@@ -161,10 +176,11 @@ class RelaxSolver(GridSolver):
         return ti.i32(flags)
 
     @ti.func
-    def _relax_strip(self, rows_: ti.template(), k0, i0, j0, bj, si, sj, hx, hy, s, c1, c2):
-        """Rows ``k0 .. k0 + rows_ - 1`` of a tile (sweep order, ``bj`` columns), each row
-        one column behind the row before it: step ``t`` updates cell ``(k0 + r, t - r)`` of
-        every row ``r``. Returns the changed-row and changed-column masks.
+    def _relax_strip(self, rows_: ti.template(), k0, i0, j0, bj, W, si, sj, c):
+        """Rows ``k0 .. k0 + rows_ - 1`` of a tile (sweep order, ``bj`` columns, rows ``W``
+        cells apart), each row one column behind the row before it: step ``t`` updates
+        cell ``(k0 + r, t - r)`` of every row ``r``. Returns the changed-row and
+        changed-column masks. ``c``: the spacing's constants (:meth:`_spacing`).
 
         The cells of one step are independent (their upstream cells were updated in
         earlier steps), and each cell's upstream values are the new values just computed,
@@ -176,9 +192,10 @@ class RelaxSolver(GridSolver):
         """
         left = ti.Vector([0.0] * rows_, dt=ti.f64)  # row r: the new value left of its next cell
         here = ti.Vector([0.0] * rows_, dt=ti.f64)  # row r: the old value of its next cell
+        di = si * W  # the next row in sweep order, in the flat fields
         for r in ti.static(range(rows_)):
-            left[r] = self.T[i0 + si * (k0 + r), j0 - sj]
-            here[r] = self.T[i0 + si * (k0 + r), j0]
+            left[r] = self.T[(i0 + si * (k0 + r)) * W + j0 - sj]
+            here[r] = self.T[(i0 + si * (k0 + r)) * W + j0]
         rows = ti.u32(0)
         cols = ti.u32(0)
         for t in range(bj + rows_ - 1):
@@ -188,141 +205,147 @@ class RelaxSolver(GridSolver):
                 r = ti.static(rows_ - 1 - q)
                 l = t - r
                 if 0 <= l < bj:  # the strip's ragged ends
-                    i = i0 + si * (k0 + r)
-                    j = j0 + sj * l
+                    at = (i0 + si * (k0 + r)) * W + j0 + sj * l
                     up = left[0]  # (its type; overwritten)
                     if ti.static(r == 0):
-                        up = self.T[i - si, j]
+                        up = self.T[at - di]
                     else:
                         up = left[r - 1]
                     down = here[0]
                     if ti.static(r == rows_ - 1):
-                        down = self.T[i + si, j]
+                        down = self.T[at + di]
                     else:
                         down = here[r + 1]
-                    right = self.T[i, j + sj]
+                    right = self.T[at + sj]
                     t_new = godunov_update(smaller(up, down), smaller(left[r], right),
-                                           self.h[i, j], hx, hy, s, c1, c2)
+                                           self.h[at], c[0], c[1], c[2], c[3], c[4])
                     changed = ti.u32(t_new < here[r])
                     left[r] = smaller(t_new, here[r])
-                    self.T[i, j] = left[r]
+                    self.T[at] = left[r]
                     here[r] = right
                     rows |= changed << ti.u32(k0 + r)
                     cols |= changed << ti.u32(l)
         return rows, cols
 
     @ti.func
-    def _physical(self, Ip, Jp, si, sj):
-        return ti.select(si > 0, Ip, self.nI - 1 - Ip), ti.select(sj > 0, Jp, self.nJ - 1 - Jp)
+    def _physical(self, Ip, Jp, si, sj, g):
+        return ti.select(si > 0, Ip, g[2] - 1 - Ip), ti.select(sj > 0, Jp, g[3] - 1 - Jp)
 
     @ti.func
-    def _visit(self, Ip, Jp, si, sj, hx, hy, s, c1, c2):
+    def _visit(self, Ip, Jp, si, sj, g, c):
         """Relax tile (I', J') (sweep coordinates) if dirty and mark the neighbours whose
         shared edge changed. Only this tile's own flag and the flags of tiles that are
         either finished or waiting on this one are touched: no race on a flag."""
-        I, J = self._physical(Ip, Jp, si, sj)
-        if self.dirty[I, J]:
-            flags = self._relax_tile(I, J, si, sj, hx, hy, s, c1, c2)
-            self.dirty[I, J] = flags & 1
+        I, J = self._physical(Ip, Jp, si, sj, g)
+        nI, nJ = g[2], g[3]
+        k = I * nJ + J
+        if self.dirty[k]:
+            flags = self._relax_tile(I, J, si, sj, g, c)
+            self.dirty[k] = flags & 1
             if flags & 1:
-                ti.atomic_add(self.changed[None], 1)
+                ti.atomic_add(self.counters[CHANGED], 1)
             if flags & 2 and I > 0:
-                self.dirty[I - 1, J] = 1
-            if flags & 4 and I < self.nI - 1:
-                self.dirty[I + 1, J] = 1
+                self.dirty[k - nJ] = 1
+            if flags & 4 and I < nI - 1:
+                self.dirty[k + nJ] = 1
             if flags & 8 and J > 0:
-                self.dirty[I, J - 1] = 1
-            if flags & 16 and J < self.nJ - 1:
-                self.dirty[I, J + 1] = 1
+                self.dirty[k - 1] = 1
+            if flags & 16 and J < nJ - 1:
+                self.dirty[k + 1] = 1
 
     # -- sweeps ------------------------------------------------------------------------------
 
     @ti.func
-    def _release(self, Up, Vp, si, sj, epoch):
+    def _release(self, Up, Vp, si, sj, epoch, g):
         """One upstream block of (U', V') finished; queue it when it was the last one."""
-        U = ti.select(si > 0, Up, self.nU - 1 - Up)
-        V = ti.select(sj > 0, Vp, self.nV - 1 - Vp)
+        nU, nV = g[4], g[5]
+        U = ti.select(si > 0, Up, nU - 1 - Up)
+        V = ti.select(sj > 0, Vp, nV - 1 - Vp)
         need = ti.i32(Up > 0) + ti.i32(Vp > 0)
-        if ti.atomic_add(self.pending[U, V], 1) + 1 == need:
-            slot = ti.atomic_add(self.tail[None], 1)
-            self.ready[slot] = Up * self.nV + Vp
+        if ti.atomic_add(self.pending[U * nV + V], 1) + 1 == need:
+            slot = ti.atomic_add(self.counters[TAIL], 1)
+            self.ready[slot] = Up * nV + Vp
             ti.atomic_max(self.ready_epoch[slot], epoch)  # publishes the slot (seq_cst)
 
     @ti.func
-    def _visit_block(self, Up, Vp, si, sj, hx, hy, s, c1, c2):
+    def _visit_block(self, Up, Vp, si, sj, g, c):
         """The tiles of block (U', V') in sweep order (each after its upstream tiles)."""
         G = ti.static(self.group)
         for a in range(G):
             Ip = Up * G + a
-            if Ip < self.nI:
+            if Ip < g[2]:
                 for b in range(G):
                     Jp = Vp * G + b
-                    if Jp < self.nJ:
-                        self._visit(Ip, Jp, si, sj, hx, hy, s, c1, c2)
+                    if Jp < g[3]:
+                        self._visit(Ip, Jp, si, sj, g, c)
 
     @ti.kernel
-    def _sweep_dataflow(self, workers: ti.i32, epoch: ti.i32, si: ti.i32, sj: ti.i32,
-                        hx: ti.f64, hy: ti.f64, s: ti.f64, c1: ti.f64, c2: ti.f64) -> ti.i32:
+    def _sweep_dataflow(self, workers: ti.i32, epoch: ti.i32, si: ti.i32, sj: ti.i32) -> ti.i32:
         for w in range(workers * CHUNK):
             if w % CHUNK == 0:  # a worker (see CHUNK); the other iterations are empty
+                g = self._grid()
+                c = self._spacing()
+                nU, nV = g[4], g[5]
                 while True:
-                    k = ti.atomic_or(self.head[None], 0)
-                    if k >= self.n_blocks:
+                    k = ti.atomic_or(self.counters[HEAD], 0)
+                    if k >= nU * nV:
                         break
                     # Slot 0 is the sweep's first block; others once published. Claim a
                     # slot with a test-and-set, so no worker ever owns an empty slot.
                     if k == 0 or ti.atomic_or(self.ready_epoch[k], 0) == epoch:
                         if ti.atomic_max(self.claim_epoch[k], epoch) < epoch:
-                            ti.atomic_add(self.head[None], 1)
+                            ti.atomic_add(self.counters[HEAD], 1)
                             q = ti.select(k == 0, 0, self.ready[k])
-                            Up = q // self.nV
-                            Vp = q % self.nV
-                            U = ti.select(si > 0, Up, self.nU - 1 - Up)
-                            V = ti.select(sj > 0, Vp, self.nV - 1 - Vp)
-                            self.pending[U, V] = 0  # complete for this sweep: reset for the next
-                            self._visit_block(Up, Vp, si, sj, hx, hy, s, c1, c2)
-                            if Up + 1 < self.nU:
-                                self._release(Up + 1, Vp, si, sj, epoch)
-                            if Vp + 1 < self.nV:
-                                self._release(Up, Vp + 1, si, sj, epoch)
-                if ti.atomic_add(self.exited[None], 1) == workers - 1:
-                    self.head[None] = 0  # the last worker out: nobody reads these any more
-                    self.tail[None] = 1
-                    self.exited[None] = 0
-        return self.changed[None]  # saves a launch to read it
+                            Up = q // nV
+                            Vp = q % nV
+                            U = ti.select(si > 0, Up, nU - 1 - Up)
+                            V = ti.select(sj > 0, Vp, nV - 1 - Vp)
+                            self.pending[U * nV + V] = 0  # complete this sweep: reset for the next
+                            self._visit_block(Up, Vp, si, sj, g, c)
+                            if Up + 1 < nU:
+                                self._release(Up + 1, Vp, si, sj, epoch, g)
+                            if Vp + 1 < nV:
+                                self._release(Up, Vp + 1, si, sj, epoch, g)
+                if ti.atomic_add(self.counters[EXITED], 1) == workers - 1:
+                    self.counters[HEAD] = 0  # the last worker out: nobody reads these any more
+                    self.counters[TAIL] = 1
+                    self.counters[EXITED] = 0
+        return self.counters[CHANGED]  # saves a launch to read it
 
     @ti.kernel
-    def _sweep_diagonal(self, q0: ti.i32, q1: ti.i32, si: ti.i32, sj: ti.i32,
-                        hx: ti.f64, hy: ti.f64, s: ti.f64, c1: ti.f64, c2: ti.f64):
-        for q in range(q0, q1):
-            p = self.order[q]
-            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy, s, c1, c2)
+    def _sweep_diagonal(self, k: ti.i32, lo: ti.i32, hi: ti.i32, si: ti.i32, sj: ti.i32):
+        for Ip in range(lo, hi):  # the tiles (I', k - I') of tile-anti-diagonal k
+            self._visit(Ip, k - Ip, si, sj, self._grid(), self._spacing())
 
     @ti.kernel
-    def _sweep_serial(self, si: ti.i32, sj: ti.i32, hx: ti.f64, hy: ti.f64, s: ti.f64,
-                      c1: ti.f64, c2: ti.f64) -> ti.i32:
+    def _sweep_serial(self, si: ti.i32, sj: ti.i32) -> ti.i32:
         ti.loop_config(serialize=True)
-        for q in range(self.n_tiles):
-            p = self.order[q]
-            self._visit(p // self.nJ, p % self.nJ, si, sj, hx, hy, s, c1, c2)
-        return self.changed[None]
+        for _ in range(1):
+            g = self._grid()
+            c = self._spacing()
+            nI, nJ = g[2], g[3]
+            for k in range(nI + nJ - 1):  # tile-anti-diagonals, in wavefront order
+                for Ip in range(ti.max(0, k - nJ + 1), ti.min(k, nI - 1) + 1):
+                    self._visit(Ip, k - Ip, si, sj, g, c)
+        return self.counters[CHANGED]
 
     @ti.func
-    def _reset_state(self):
+    def _reset_state(self, serial: ti.template()):
         ti.loop_config(serialize=True)  # a few thousand flags
-        for t in range(self.n_tiles):
-            self.dirty[t // self.nJ, t % self.nJ] = 0
-        self.changed[None] = 0
+        for _ in range(1):
+            g = self._grid()
+            for t in range(g[2] * g[3]):
+                self.dirty[t] = 0
+            self.counters[CHANGED] = 0
 
     @ti.func
     def _seeded(self, i, j):
         # A seed on a tile's edge must wake the tile across that edge as well: its first
         # relaxation would otherwise never see a change there (no relaxed cell changed).
+        g = self._grid()
         for di, dj in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-            I = (i + di) // self.tile
-            J = (j + dj) // self.tile
-            if 0 <= i + di < self.n and 0 <= j + dj < self.m:
-                self.dirty[I, J] = 1
+            if 0 <= i + di < g[0] and 0 <= j + dj < g[1]:
+                self.dirty[(i + di) // self.tile * g[3] + (j + dj) // self.tile] = 1
 
     def solve(self, problem: Problem, *, dataflow: bool | None = None,
               max_sweeps: int | None = None) -> int:
@@ -333,25 +356,25 @@ class RelaxSolver(GridSolver):
         """
         if dataflow is None:
             dataflow = runtime.is_cpu()
-        workers = runtime.settings()["threads"] if self.n_tiles >= MIN_PARALLEL_TILES else 1
+        n, m = problem.shape
+        nI, nJ = tiles(problem.shape, self.tile)
+        workers = runtime.settings()["threads"] if nI * nJ >= MIN_PARALLEL_TILES else 1
         if max_sweeps is None:
-            max_sweeps = 4 * (self.n + self.m) + 8  # far beyond any real case: a guard
+            max_sweeps = 4 * (n + m) + 8  # far beyond any real case: a guard
         self.load(problem)  # also clears dirty and changed (_reset_state)
-        args = (problem.hx, problem.hy, *root_constants(problem.hx, problem.hy))
         before = 0
         sweeps = 0
         while True:
             si, sj = DIRECTIONS[sweeps % 4]
             if dataflow and workers == 1:  # in wavefront order: no queue needed
-                now = self._sweep_serial(si, sj, *args)
+                now = self._sweep_serial(si, sj)
             elif dataflow:
                 self.epoch += 1
-                now = self._sweep_dataflow(workers, self.epoch, si, sj, *args)
+                now = self._sweep_dataflow(workers, self.epoch, si, sj)
             else:
-                s = self.diag_starts
-                for k in range(len(s) - 1):
-                    self._sweep_diagonal(s[k], s[k + 1], si, sj, *args)
-                now = self.changed[None]
+                for k in range(nI + nJ - 1):
+                    self._sweep_diagonal(k, max(0, k - nJ + 1), min(k, nI - 1) + 1, si, sj)
+                now = self.counters[CHANGED]
             sweeps += 1
             if now == before:
                 return sweeps
