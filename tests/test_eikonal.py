@@ -1,8 +1,4 @@
-"""The Eikonal solvers: analytic cases, relax == fmm, scikit-fmm, errors.
-
-Fields are cached by grid shape and every new shape costs a JIT, so the tests reuse a
-few shapes (SHAPES below) wherever the shape itself is not what is tested.
-"""
+"""The Eikonal solvers: analytic cases, relax == fmm, scikit-fmm, errors."""
 
 import contextlib
 import json
@@ -398,49 +394,86 @@ def test_return_info_and_solver_enum():
     assert info["seconds"] > 0 and T.dtype == np.float64 and T.shape == SQUARE
 
 
-def test_grids_of_any_shape_share_one_solver_and_give_their_own_solve():
+def _compiled_kernels() -> int:
+    """Kernels Taichi has compiled in this process (its runtime's count)."""
+    from taichi.lang import impl
+
+    return impl.get_runtime().get_num_compiled_functions()
+
+
+def test_grids_of_any_shape_share_one_solver_and_give_their_own_solve(parallel_dataflow):
     # One set of fields and kernels holds every grid: a solve must not depend on the
     # larger, smaller, wider or narrower grids solved there before it (the same bits in
-    # the reverse order), relax and fmm must agree, and no new shape may compile anything.
+    # the reverse order), relax and fmm must agree, and a new shape compiles nothing once
+    # its variant (loops on one thread or all; here always the ready queue) has run.
     from tigrid.planning import eikonal
 
-    shapes = [(190, 256), (150, 250), (190, 200), (151, 256), (12, 700), (700, 12)]
+    shapes = [(190, 256), (150, 250), (1030, 40), (190, 200), (151, 256), (12, 700),
+              (700, 12), (1100, 33)]
     problems = [(*random_map(shape, 40 + k, varying=True), (0.7, 1.1))
                 for k, shape in enumerate(shapes)] + [(np.ones((1, 1)), (0, 0), (0.7, 1.1))]
     for solver in SOLVERS:
-        solve(np.ones(shapes[0]), (0, 0), solver=solver)
+        for shape in ((1, 1), (1030, 1)):  # the two variants
+            eikonal.warm_up(shape, solver)
     inst = {solver: eikonal._cache[solver] for solver in SOLVERS}
+    compiled = _compiled_kernels()
     results = {}
     for order in (problems, problems[::-1]):
         for solver in SOLVERS:
             for speed, source, spacing in order:
-                T, info = solve(speed, source, spacing, solver=solver, return_info=True)
                 assert eikonal.warm_up(speed.shape, solver) == 0.0
+                T, info = solve(speed, source, spacing, solver=solver, return_info=True)
                 previous = results.setdefault((solver, speed.shape), (T, info["iterations"]))
                 np.testing.assert_array_equal(T, previous[0], err_msg=f"{solver} {speed.shape}")
                 assert info["iterations"] == previous[1]
+    assert _compiled_kernels() == compiled
     assert all(eikonal._cache[solver] is inst[solver] for solver in SOLVERS)
     for speed, _, _ in problems:
         assert_same_solution(results["relax", speed.shape][0], results["fmm", speed.shape][0])
 
 
 def test_a_grid_larger_than_the_fields_grows_them(monkeypatch):
+    # Larger fields compile the grown solver again (warm-up), and leave every other
+    # compiled kernel, the other solver's included, compiled.
     from tigrid.planning import eikonal
 
     monkeypatch.setattr(eikonal, "MIN_CELLS", 0)
     eikonal.clear_cache()
     try:
         small_T = solve(*random_map(SQUARE, 1))
+        solve(*random_map(SQUARE, 1), solver="fmm")
         small = eikonal._cache["relax"]
         assert small.capacity == (SQUARE[0] + 2) * (SQUARE[1] + 2)
         speed, source = random_map(STG_SHAPE, 3, varying=True)
-        T = solve(speed, source)
+        assert eikonal.warm_up(STG_SHAPE) > 0.0
         grown = eikonal._cache["relax"]
         assert grown is not small and grown.capacity >= 2 * small.capacity
-        assert_same_solution(T, solve(speed, source, solver="fmm"))
+        compiled = _compiled_kernels()
+        T = solve(speed, source)
         np.testing.assert_array_equal(solve(*random_map(SQUARE, 1)), small_T)
+        assert eikonal.warm_up(SQUARE, "fmm") == 0.0
+        solve(*random_map(SQUARE, 1), solver="fmm")
+        assert _compiled_kernels() == compiled
+        assert_same_solution(T, solve(speed, source, solver="fmm"))  # (fmm grows here)
     finally:
         eikonal.clear_cache()  # the next solve allocates fields of MIN_CELLS again
+
+
+def test_warm_up_many_grows_the_fields_before_it_compiles():
+    # A pack larger than the fields grows them: warming the smaller fronts first would
+    # compile kernels that the grown solver does not have.
+    from tigrid.planning import eikonal
+
+    eikonal.warm_up((1, 1))
+    capacity = eikonal._cache["relax"].capacity
+    big = (capacity // 64 + 1, 64)  # a grid alone in its pack, larger than the fields
+    shapes, spacings = [(20, 20), big], [(1.0, 1.0), (0.5, 0.5)]
+    try:
+        assert eikonal.warm_up_many(shapes, spacings) > 0.0
+        assert eikonal._cache["relax"].capacity > capacity
+        assert eikonal.warm_up_many(shapes, spacings) == 0.0
+    finally:
+        eikonal.clear_cache()
 
 
 # -- several fronts at once -------------------------------------------------------------
@@ -481,10 +514,14 @@ def test_solve_many_splits_at_the_pack_size(monkeypatch):
     from tigrid.planning import eikonal
 
     problems = [p for p in _many_problems() if p[2] == (1.0, 1.0) and p[0].shape != STG_SHAPE]
-    # SQUARE and WIDE stacked: (96 + 1 + 70) x 131 cells fit; a second SQUARE below does not
-    monkeypatch.setattr(eikonal, "PACK_CELLS", 200 * 131)
-    packs = eikonal.pack_shapes([p[0].shape for p in problems], [p[2] for p in problems])
-    assert [members for members, _ in packs] == [[0, 1], [2]]
+    shapes, spacings = [p[0].shape for p in problems], [p[2] for p in problems]
+    assert [p[0].shape for p in problems] == [SQUARE, WIDE, SQUARE]
+    # SQUARE and WIDE stacked, a forbidden row between them: 96 + 1 + 70 rows of 131 cells
+    monkeypatch.setattr(eikonal, "PACK_CELLS", 167 * 131 - 1)
+    assert [members for members, _ in eikonal.pack_shapes(shapes, spacings)] == [[0], [1], [2]]
+    monkeypatch.setattr(eikonal, "PACK_CELLS", 167 * 131)
+    packs = eikonal.pack_shapes(shapes, spacings)
+    assert packs == [([0, 1], (167, 131)), ([2], SQUARE)]
     for (speed, source, spacing), T in zip(problems, eikonal.solve_many(problems), strict=True):
         np.testing.assert_array_equal(T, solve(speed, source, spacing))
 

@@ -28,8 +28,8 @@ _cache: dict = {}
 # solve_many packs fronts into fields of at most this many cells (16 bytes each: T and h).
 PACK_CELLS = 1 << 21
 # A solver's first fields hold at least this many cells, so that planning does not outgrow
-# them: a pack with its halo fits (unless its grids are under 8 cells wide). A larger grid
-# replaces them (and compiles again).
+# them: a pack with its halo fits (unless its grids are narrower than 17 cells). A larger
+# grid replaces them (and compiles the solver again).
 MIN_CELLS = PACK_CELLS + PACK_CELLS // 8
 
 
@@ -54,11 +54,18 @@ def _instance(name: str, shape: tuple[int, int]):
             from tigrid.planning.eikonal.relax import RelaxSolver as cls
         else:
             from tigrid.planning.eikonal.fmm import FMMSolver as cls
+        # The old fields stay allocated (see GridSolver): doubling bounds them by the new.
         capacity = max(cells, MIN_CELLS, 2 * inst.capacity if inst is not None else 0)
-        if inst is not None:
-            inst.close()
         inst = _cache[name] = cls(capacity)
     return inst
+
+
+def _run(inst, problem, out: np.ndarray | None = None):
+    """Solve ``problem`` on ``inst``: (T into ``out`` or a fresh array, iterations)."""
+    iterations = inst.solve(problem)
+    T = inst.result(np.empty(problem.shape) if out is None else out)
+    inst.compiled.add(inst.variant(problem.shape))  # every kernel it ran is compiled now
+    return T, iterations
 
 
 def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False, out=None):
@@ -156,10 +163,9 @@ def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
                                  for k, off in zip(members, offsets, strict=True)])
                  for key in ("seed_i", "seed_j", "seed_t", "seed_src")]
         first = prepared[members[0]]
-        inst = _instance(name, shape)
-        inst.solve(Problem(speed, first.hx, first.hy, seeds[0].astype(np.int32),
-                           seeds[1], seeds[2], seeds[3]))
-        T = inst.result(field)
+        T, _ = _run(_instance(name, shape),
+                    Problem(speed, first.hx, first.hy, seeds[0].astype(np.int32), seeds[1],
+                            seeds[2], seeds[3]), field)
         for k, off in zip(members, offsets, strict=True):
             n, m = prepared[k].shape
             out[k] = T[off:off + n, :m].copy()
@@ -204,18 +210,21 @@ def _packs(prepared):
 
 def _solve_prepared(name: str, problem, out: np.ndarray | None = None):
     """:func:`solve` of a validated problem: (T, iterations)."""
-    inst = _instance(name, problem.shape)
-    iterations = inst.solve(problem)
-    return inst.result(np.empty(problem.shape) if out is None else out), iterations
+    return _run(_instance(name, problem.shape), problem, out)
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:
     """:func:`warm_up` for every field :func:`solve_many` would solve these fronts on;
     the seconds it took."""
+    from tigrid.planning.eikonal._common import padded_cells
+
     name = _solver_name(solver)
-    if name != "relax":
-        return sum(warm_up(shape, name) for shape in shapes)
-    return sum(warm_up(shape, name) for _, shape in pack_shapes(shapes, spacings))
+    if name == "relax":
+        shapes = [shape for _, shape in pack_shapes(shapes, spacings)]
+    if not shapes:
+        return 0.0
+    # The largest first: fields grown for it would not hold what the others compiled.
+    return sum(warm_up(shape, name) for shape in sorted(shapes, key=padded_cells, reverse=True))
 
 
 def warm_up(shape: tuple[int, int], solver="relax") -> float:
@@ -241,11 +250,9 @@ def warm_up(shape: tuple[int, int], solver="relax") -> float:
 
 
 def clear_cache() -> None:
-    """Drop the solvers' fields and the pack buffers (a later solve allocates and
-    compiles again)."""
-    for key, value in _cache.items():
-        if key != "pack":
-            value.close()
+    """Drop the solvers and the pack buffers: a later solve allocates fields and compiles
+    again (the dropped fields stay allocated, see
+    :class:`tigrid.planning.eikonal._common.GridSolver`)."""
     _cache.clear()
 
 

@@ -168,10 +168,10 @@ def prepare(speed, source, spacing) -> Problem:
 
 
 def root_constants(hx: float, hy: float) -> tuple[float, float, float]:
-    """(s, c1, c2) = (hx^2 + hy^2, hx^2 / s, hx hy / s), computed here and passed to the
-    kernels as arguments: computed inside a kernel, fast-math reassociates ``d * c1``
-    into ``d * hx^2 / s`` and the update divides at every cell (measured: sweeps 1.15x
-    slower at 2048^2)."""
+    """(s, c1, c2) = (hx^2 + hy^2, hx^2 / s, hx hy / s), computed here and handed to the
+    load kernel, which stores them for the others: computed inside a kernel, fast-math
+    reassociates ``d * c1`` into ``d * hx^2 / s`` and the update divides at every cell
+    (measured: sweeps 1.15x slower at 2048^2)."""
     s = hx * hx + hy * hy
     return s, hx * hx / s, hx * hy / s
 
@@ -212,7 +212,7 @@ def padded_cells(shape: tuple[int, int]) -> int:
 @ti.data_oriented
 class GridSolver:
     """Fields of ``capacity`` cells that hold one padded grid at a time, of any shape up to
-    that many cells; subclasses add the solver's own state (:meth:`_place`).
+    that many cells; subclasses add the solver's own state.
 
     The kernels do not depend on the grid's shape: cell ``(i, j)`` of the padded grid of
     the problem loaded last lives at ``i * W + j`` of the flat fields, ``W = m + 2``, and
@@ -220,32 +220,20 @@ class GridSolver:
     :func:`root_constants`) are read from fields that the load writes. So Taichi compiles
     them once per process (and per capacity, which grows rarely), not once per grid shape
     as it would for fields sized to a grid (about half a second each with the offline
-    cache warm, a second without).
+    cache warm, a second without). Taichi 1.7 frees fields only by destroying their
+    tree, which also drops every kernel the process has compiled: an instance's fields
+    stay allocated after it is dropped.
     """
 
     def __init__(self, capacity: int):
         self.capacity = capacity
-        self._builder = ti.FieldsBuilder()
-        self.T = self._field(ti.f64, capacity)
-        self.h = self._field(ti.f64, capacity)
-        self.dims = self._field(ti.i32, 2)  # n, m of the problem loaded
-        self.consts = self._field(ti.f64, 5)  # hx, hy, s, c1, c2 of its spacing
-        self._place()
-        self._tree = self._builder.finalize()
-        # What has been compiled (see variant): warm_up's test for "nothing to do".
+        self.T = ti.field(ti.f64, shape=capacity)
+        self.h = ti.field(ti.f64, shape=capacity)
+        self.dims = ti.field(ti.i32, shape=2)  # n, m of the problem loaded
+        self.consts = ti.field(ti.f64, shape=5)  # hx, hy, s, c1, c2 of its spacing
+        self.shape: tuple[int, int] | None = None  # of the problem loaded
+        # The variants (see variant) solved through: warm_up's test for "nothing to do".
         self.compiled: set = set()
-
-    def _field(self, dtype, size: int):
-        field = ti.field(dtype)
-        self._builder.dense(ti.i, size).place(field)
-        return field
-
-    def _place(self) -> None:
-        """Hook: allocate the solver's own fields with :meth:`_field`."""
-
-    def close(self) -> None:
-        """Free the fields (the instance is unusable afterwards)."""
-        self._tree.destroy()
 
     @staticmethod
     def serial(shape: tuple[int, int]) -> bool:
@@ -324,12 +312,14 @@ class GridSolver:
                    problem.hy, *root_constants(problem.hx, problem.hy),
                    self.serial(problem.shape))
         self.shape = problem.shape
-        self.compiled.add(self.variant(problem.shape))
 
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
         """Shared finalisation: arrival times of the problem loaded last, inf where the
         front never arrived (into ``out``, float64 C-contiguous of its shape, when given)."""
+        if self.shape is None:
+            raise RuntimeError("no problem has been loaded")
         if out is None:
             out = np.empty(self.shape, dtype=np.float64)
+        check_out(out, self.shape)
         self._store(out, self.serial(self.shape))
         return out

@@ -20,14 +20,15 @@ class FMMSolver(GridSolver):
     """Fields and the marching kernel for grids of up to ``capacity`` padded cells (one
     instance per process, kept by the caller)."""
 
-    def _place(self) -> None:
+    def __init__(self, capacity: int):
+        super().__init__(capacity)
         # Per padded cell c = i * W + j: its state and its slot in the heap; the heap
         # holds at most every unpadded cell.
-        self.state = self._field(ti.i8, self.capacity)
-        self.pos = self._field(ti.i32, self.capacity)
-        self.heap_t = self._field(ti.f64, self.capacity)
-        self.heap_c = self._field(ti.i32, self.capacity)
-        self.pops = self._field(ti.i32, 1)
+        self.state = ti.field(ti.i8, shape=capacity)
+        self.pos = ti.field(ti.i32, shape=capacity)
+        self.heap_t = ti.field(ti.f64, shape=capacity)
+        self.heap_c = ti.field(ti.i32, shape=capacity)
+        self.pops = ti.field(ti.i32, shape=1)
 
     @ti.func
     def _sift_up(self, k, t, c):

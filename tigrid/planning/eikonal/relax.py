@@ -101,22 +101,21 @@ class RelaxSolver(GridSolver):
         self.group = group
         self.epoch = 0  # sweeps ever run on this instance: the slot epochs never reset
         super().__init__(capacity)
-        self.counters[TAIL] = 1  # slot 0 is always the sweep's first block
-
-    def _place(self) -> None:
-        most = most_tiles(self.capacity, self.tile)  # and at least as many blocks
+        most = most_tiles(capacity, tile)  # and at least as many blocks
         # Per tile I * nJ + J: relax it this sweep.
-        self.dirty = self._field(ti.i32, most)
+        self.dirty = ti.field(ti.i32, shape=most)
         # Per block U * nV + V: its upstream blocks finished this sweep.
-        self.pending = self._field(ti.i32, most)
+        self.pending = ti.field(ti.i32, shape=most)
         # The ready queue: slot k holds the k-th block to become ready (sweep coordinates
         # packed as U' * nV + V'); a slot is valid / claimed when its epoch is this sweep's.
-        self.ready = self._field(ti.i32, most)
-        self.ready_epoch = self._field(ti.i32, most)
-        self.claim_epoch = self._field(ti.i32, most)
-        self.counters = self._field(ti.i32, CHANGED + 16)  # CHANGED: summed over sweeps
+        self.ready = ti.field(ti.i32, shape=most)
+        self.ready_epoch = ti.field(ti.i32, shape=most)
+        self.claim_epoch = ti.field(ti.i32, shape=most)
+        self.counters = ti.field(ti.i32, shape=CHANGED + 16)  # CHANGED: summed over sweeps
+        self.counters[TAIL] = 1  # slot 0 is always the sweep's first block
 
     def variant(self, shape: tuple[int, int]):
+        # (Not the diagonal sweeps of solve(dataflow=False), which only GPUs run unasked.)
         nI, nJ = tiles(shape, self.tile)
         return self.serial(shape), nI * nJ >= MIN_PARALLEL_TILES
 
