@@ -221,18 +221,17 @@ def warm_up_many(shapes, spacings, solver="relax") -> float:
     name = _solver_name(solver)
     if name == "relax":
         shapes = [shape for _, shape in pack_shapes(shapes, spacings)]
-    if not shapes:
-        return 0.0
     # The largest first: fields grown for it would not hold what the others compiled.
-    return sum(warm_up(shape, name) for shape in sorted(shapes, key=padded_cells, reverse=True))
+    return sum((warm_up(shape, name) for shape in sorted(shapes, key=padded_cells, reverse=True)),
+               0.0)
 
 
 def warm_up(shape: tuple[int, int], solver="relax") -> float:
     """Compile what ``solver`` runs on a grid of ``shape`` (and grow its fields to hold
     one) unless done already.
 
-    The kernels do not depend on the grid's shape: a process compiles them once, in
-    two or three variants by size (loops on one thread or all, the sweep of one worker
+    The kernels do not depend on the grid's shape: a process compiles them once, in up
+    to four variants by size (loops on one thread or all, times the sweep of one worker
     or of the ready queue). Returns the seconds it took (0.0 when the solver was ready):
     callers that time their solves keep Taichi's JIT compilation apart with it.
     """

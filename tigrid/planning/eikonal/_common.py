@@ -304,10 +304,10 @@ class GridSolver:
     def load(self, problem: Problem) -> None:
         """Shared initialisation: the shape and spacing, slowness, T = inf, then the seeds
         (``problem`` must fit: :func:`padded_cells` at most ``capacity``)."""
-        if padded_cells(problem.shape) > self.capacity:
-            raise ValueError(f"a grid of shape {problem.shape} needs "
-                             f"{padded_cells(problem.shape)} cells, these fields hold "
-                             f"{self.capacity}")
+        cells = padded_cells(problem.shape)
+        if cells > self.capacity:
+            raise ValueError(f"a grid of shape {problem.shape} needs {cells} cells, these "
+                             f"fields hold {self.capacity}")
         self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t, problem.hx,
                    problem.hy, *root_constants(problem.hx, problem.hy),
                    self.serial(problem.shape))

@@ -114,10 +114,15 @@ class RelaxSolver(GridSolver):
         self.counters = ti.field(ti.i32, shape=CHANGED + 16)  # CHANGED: summed over sweeps
         self.counters[TAIL] = 1  # slot 0 is always the sweep's first block
 
+    def queued(self, shape: tuple[int, int]) -> bool:
+        """Whether a grid of ``shape`` has the tiles for all threads (the ready queue) or
+        for one worker (``MIN_PARALLEL_TILES``)."""
+        nI, nJ = tiles(shape, self.tile)
+        return nI * nJ >= MIN_PARALLEL_TILES
+
     def variant(self, shape: tuple[int, int]):
         # (Not the diagonal sweeps of solve(dataflow=False), which only GPUs run unasked.)
-        nI, nJ = tiles(shape, self.tile)
-        return self.serial(shape), nI * nJ >= MIN_PARALLEL_TILES
+        return self.serial(shape), self.queued(shape)
 
     # -- the grid loaded ---------------------------------------------------------------------
 
@@ -357,7 +362,7 @@ class RelaxSolver(GridSolver):
             dataflow = runtime.is_cpu()
         n, m = problem.shape
         nI, nJ = tiles(problem.shape, self.tile)
-        workers = runtime.settings()["threads"] if nI * nJ >= MIN_PARALLEL_TILES else 1
+        workers = runtime.settings()["threads"] if self.queued(problem.shape) else 1
         if max_sweeps is None:
             max_sweeps = 4 * (n + m) + 8  # far beyond any real case: a guard
         self.load(problem)  # also clears dirty and changed (_reset_state)
