@@ -394,6 +394,23 @@ def test_return_info_and_solver_enum():
     assert info["seconds"] > 0 and T.dtype == np.float64 and T.shape == SQUARE
 
 
+@pytest.mark.parametrize("solver", ["relax", "fmm"])
+def test_info_says_where_the_time_went(solver):
+    # validate_s comes before `seconds` starts; the load, the solver's loop and the store
+    # are what `seconds` holds (and a little Python around them).
+    from tigrid.study.harness import build_grid
+
+    speed, source, spacing = build_grid("random", 96)
+    out = np.empty(speed.shape)
+    T, info = solve(speed, source, spacing, solver=solver, return_info=True, out=out)
+    phases = info["phases"]
+    assert list(phases) == ["validate_s", "load_s", "iterate_s", "store_s"]
+    assert all(value >= 0 for value in phases.values())
+    assert phases["load_s"] + phases["iterate_s"] + phases["store_s"] <= info["seconds"]
+    # Timing the phases changes nothing of the result.
+    assert T is out and np.array_equal(T, solve(speed, source, spacing, solver=solver))
+
+
 def _compiled_kernels() -> int:
     """Kernels Taichi has compiled in this process (its runtime's count)."""
     from taichi.lang import impl

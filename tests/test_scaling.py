@@ -56,6 +56,14 @@ def test_one_row_per_run_with_the_documented_columns(study):
         assert (r["iterations"] == "") if r["solver"] == "skfmm" else \
             re.fullmatch(r"[1-9]\d*", r["iterations"])
     assert all(float(r["seconds"]) > 0 and int(r["cells"]) == int(r["size"]) ** 2 for r in runs)
+    # Where a tigrid solve's time went: phases within the solve's time; none for skfmm.
+    for r in runs:
+        phases = [r[key] for key in ("validate_s", "load_s", "iterate_s", "store_s")]
+        if r["solver"] == "skfmm":
+            assert phases == [""] * 4
+        else:
+            assert all(float(v) >= 0 for v in phases)
+            assert sum(float(v) for v in phases) <= float(r["seconds"])
     # The README's column list is the CSV's.
     section = README.read_text().split("## `tigrid scale`", 1)[1].split("\n## ", 1)[0]
     documented = re.findall(r"^- `(\w+)`", section, flags=re.M)
@@ -139,6 +147,7 @@ def test_page_has_the_memory_floor_and_the_fleet_table(study):
     assert (floor["min_s"] <= floor["median_s"]).all()
     assert np.allclose(floor["gb_per_s"], 24 * floor["elements"] / floor["min_s"] / 1e9)
     assert np.allclose(floor["floor_ns_per_cell_sweep"], 24 / floor["gb_per_s"])
+    assert (floor["compute_s"] > 0).all()
     page = parse_html(paths["html"].read_text())
     assert page.find("section", id="floor").find("table")
     # The time plot's only dashed lines are the floor, one per relax thread count (and
@@ -151,6 +160,20 @@ def test_page_has_the_memory_floor_and_the_fleet_table(study):
         ("sparse", 2), ("sparse", 3), ("dense", 2), ("dense", 3)]
     rows = page.find("section", id="fleet").find("table").find_all("tr")
     assert len(rows) == 1 + len(fleet)
+
+
+def test_the_floor_line_gives_the_bandwidth_and_the_compute_gains():
+    from tigrid.study.harness import floor_line
+
+    floor = pd.DataFrame({"threads": [1, 2], "elements": [8, 8], "median_s": [2.0, 1.5],
+                          "min_s": [2.0, 1.5], "gb_per_s": [10.0, 13.0],
+                          "floor_ns_per_cell_sweep": [2.4, 24 / 13], "compute_s": [0.8, 0.5]})
+    first, compute = floor_line(floor).splitlines()
+    assert "1 thread(s) 10.0 GB/s = 2.40 ns/cell/sweep" in first
+    assert "2 thread(s) 13.0 GB/s = 1.85 ns/cell/sweep (1.30x 1 thread(s))" in first
+    assert compute.startswith("compute reference") and compute.endswith("2 thread(s) 1.60x")
+    # One thread count: nothing to compare.
+    assert len(floor_line(floor.iloc[:1]).splitlines()) == 1
 
 
 def test_grids_are_fixed_and_the_source_is_free():
@@ -239,4 +262,11 @@ def test_bench_eikonal_rows_and_csv(tmp_path, capsys):
             re.fullmatch(r"[1-9]\d*", r["iterations"])
         # relax against itself on one thread; nothing for the serial solvers.
         assert (r["x_vs_1_thread"] != "") == (r["solver"] == "relax")
+        # The solver's own loop, a part of every solve (not measured inside skfmm).
+        assert (r["iterate_ms"] == "") == (r["solver"] == "skfmm")
+        assert r["iterate_ms"] == "" or 0 < float(r["iterate_ms"]) <= float(r["median_ms"])
+        assert (r["x_iterate_vs_1_thread"] != "") == (r["solver"] == "relax")
     assert float(by[("relax", "1")]["x_vs_1_thread"]) == pytest.approx(1.0)
+    assert float(by[("relax", "2")]["x_iterate_vs_1_thread"]) == pytest.approx(
+        float(by[("relax", "1")]["iterate_ms"]) / float(by[("relax", "2")]["iterate_ms"]),
+        rel=1e-9)

@@ -8,7 +8,10 @@ call apart (JIT compilation or a cache load, field allocation), and the ratios: 
 median over this solver's (``x_vs_skfmm``) and relax on 1 thread over relax on this many
 (``x_vs_1_thread``). Relax's time per cell per sweep (``ns_per_cell_sweep``) is compared
 with the memory-bandwidth floor measured in the same run (``x_floor``; see
-:func:`tigrid.study.harness.memory_floor`).
+:func:`tigrid.study.harness.memory_floor`). The solver's own loop (relax's sweeps, fmm's
+march: ``iterate_ms``, the median of the solves' ``iterate_s`` phase) is set apart from
+the passes around it (validation, load, store), and so is its gain over relax on 1 thread
+(``x_iterate_vs_1_thread``): where a second thread's gain is lost.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ DEFAULT_SIZES = (512, 1024, 2048)
 DEFAULT_THREADS = (1, 2)
 COLUMNS = ("grid", "N", "cells", "solver", "threads", "median_ms", "min_ms", "ns_per_cell",
            "iterations", "ns_per_cell_sweep", "x_floor", "first_call_ms", "x_vs_skfmm",
-           "x_vs_1_thread", "repeats", "backend")
+           "x_vs_1_thread", "iterate_ms", "x_iterate_vs_1_thread", "repeats", "backend")
 
 
 def bench_eikonal(sizes=DEFAULT_SIZES, grids=GRIDS, threads=DEFAULT_THREADS, repeats: int = 7,
@@ -51,19 +54,31 @@ def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame
     """
     keys = ["grid", "size", "solver", "threads"]
     g = runs.groupby(keys, sort=False)
+    runs = runs.assign(iterate_s=pd.to_numeric(runs["iterate_s"], errors="coerce"))
     out = g.agg(cells=("cells", "first"), median_s=("seconds", "median"),
                 min_s=("seconds", "min"), iterations=("iterations", "first"),
                 first_call_s=("warmup_s", "first"), repeats=("seconds", "count"),
                 backend=("backend", "first")).reset_index()
-    median = out.set_index(keys)["median_s"]
-    sk = [median.get((r.grid, r.size, "skfmm", 1)) for r in out.itertuples()]
-    one = [median.get((r.grid, r.size, "relax", 1)) if r.solver == "relax" else None
-           for r in out.itertuples()]
-    out["x_vs_skfmm"] = pd.array([b / m if b is not None else None
-                                  for b, m in zip(sk, out["median_s"], strict=True)], "Float64")
-    out["x_vs_1_thread"] = pd.array([b / m if b is not None else None
-                                     for b, m in zip(one, out["median_s"], strict=True)],
-                                    "Float64")
+    out["iterate_s"] = runs.groupby(keys, sort=False)["iterate_s"].median().to_numpy()
+
+    def over(column: str, reference) -> pd.array:
+        """The ``column`` of each row's ``reference`` case over the row's own (NA where
+        there is no such case or no value)."""
+        by_case = out.set_index(keys)[column]
+        refs = [by_case.get(reference(r)) for r in out.itertuples()]
+        return pd.array([b / m if pd.notna(b) and pd.notna(m) else None
+                         for b, m in zip(refs, out[column], strict=True)], "Float64")
+
+    def skfmm(r):
+        return r.grid, r.size, "skfmm", 1
+
+    def one_thread(r):
+        return (r.grid, r.size, "relax", 1) if r.solver == "relax" else None
+
+    out["x_vs_skfmm"] = over("median_s", skfmm)
+    out["x_vs_1_thread"] = over("median_s", one_thread)
+    out["x_iterate_vs_1_thread"] = over("iterate_s", one_thread)
+    out["iterate_ms"] = out["iterate_s"] * 1e3
     out["median_ms"] = out["median_s"] * 1e3
     out["min_ms"] = out["min_s"] * 1e3
     out["ns_per_cell"] = out["median_s"] / out["cells"] * 1e9
@@ -84,7 +99,8 @@ def format_table(rows: pd.DataFrame) -> str:
             "median_ms": "median ms", "min_ms": "min ms", "ns_per_cell": "ns/cell",
             "iterations": "iterations", "ns_per_cell_sweep": "ns/cell/sweep",
             "x_floor": "x floor", "first_call_ms": "first call ms",
-            "x_vs_skfmm": "x skfmm", "x_vs_1_thread": "x 1 thread"}
+            "x_vs_skfmm": "x skfmm", "x_vs_1_thread": "x 1 thread",
+            "iterate_ms": "iterate ms", "x_iterate_vs_1_thread": "iterate x 1 thread"}
 
     def cell(key, value):
         if pd.isna(value):

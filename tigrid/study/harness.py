@@ -49,9 +49,12 @@ SEED = 2002
 PAPER2 = "scenarios/paper_example2.toml"
 
 # One row per timed solve, in this order (the README documents them for runs.csv).
+# Where a tigrid solve's time goes (eikonal.solve's info["phases"]; empty for scikit-fmm).
+PHASES = ("validate_s", "load_s", "iterate_s", "store_s")
 RUN_COLUMNS = ("grid", "size", "n_s", "n_t", "cells", "solver", "threads", "repeat",
                "seconds", "iterations", "reached", "t_max", "warmup_s", "init_s", "build_s",
-               "backend")
+               "backend") + PHASES
+
 
 
 # -- grids -------------------------------------------------------------------------------------
@@ -167,6 +170,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
     if case.solver == "skfmm":
         init_s, backend = 0.0, "scikit-fmm"
         solve = _skfmm(speed, source, spacing)
+        phases = dict.fromkeys(PHASES)
     else:
         from tigrid import runtime
         from tigrid.planning.eikonal import solve as eikonal_solve
@@ -180,10 +184,12 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
         # and again would (``out=``): a fresh one of 32 MiB or more costs a page fault per 4 kB
         # page, which on this kind of machine varies several-fold from call to call.
         out = np.empty(speed.shape)
+        phases = {}
 
         def solve():
             T, info = eikonal_solve(speed, source, spacing, solver=case.solver,
                                     return_info=True, out=out)
+            phases.update(info["phases"])
             return T, info["iterations"]
 
     clock = time.perf_counter()
@@ -201,7 +207,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
             "repeat": repeat, "seconds": seconds, "iterations": iterations,
             "reached": int(finite.sum()), "t_max": float(T[finite].max()) if finite.any() else 0.0,
             "warmup_s": warmup_s, "init_s": init_s, "build_s": build_s, "backend": backend,
-        }), file=replies, flush=True)
+            **phases}), file=replies, flush=True)
 
 
 # -- the runner --------------------------------------------------------------------------------
@@ -387,12 +393,18 @@ TRIAD_ELEMENTS = 1 << 23
 TRIAD_REPEATS = 7
 # What one relax update must move per cell at least: read T and the speed, write T (f64).
 RELAX_BYTES_PER_CELL = 24
+# The compute reference: this many chains of COMPUTE_STEPS dependent square roots, kept in
+# registers (no memory traffic), spread over the threads as a range-for spreads them.
+COMPUTE_LANES = 2048
+COMPUTE_STEPS = 2000
 
 
 def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
     """In this process: the STREAM triad ``a = b + 3 c`` as a Taichi kernel on the
     configured threads; bytes per second of the fastest repeat, counted as STREAM does
-    (3 x 8 per element)."""
+    (3 x 8 per element). And the compute reference on the same threads, ``compute_s``
+    (fastest repeat): work that no memory limits, so its gain from more threads is all
+    that the cores themselves give (a second core of a busy host gives less)."""
     import taichi as ti
 
     from tigrid import runtime
@@ -412,21 +424,34 @@ def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
         for i in range(n):
             a[i] = b[i] + 3.0 * c[i]
 
-    fill()
-    triad()  # compile and touch every page
-    ti.sync()
-    seconds = []
-    for _ in range(repeats):
-        clock = time.perf_counter()
-        triad()
+    @ti.kernel
+    def compute():
+        for lane in range(COMPUTE_LANES):
+            x = ti.cast(lane, ti.f64) + 1.0
+            for _ in range(COMPUTE_STEPS):
+                x = ti.sqrt(x * 1.000001 + 0.5)
+            a[lane] = x
+
+    def fastest(kernel) -> list[float]:
+        kernel()  # compile (and, for the triad, touch every page)
         ti.sync()
-        seconds.append(time.perf_counter() - clock)
+        seconds = []
+        for _ in range(repeats):
+            clock = time.perf_counter()
+            kernel()
+            ti.sync()
+            seconds.append(time.perf_counter() - clock)
+        return seconds
+
+    fill()
+    seconds = fastest(triad)
     # The floor is the best the memory does: the fastest repeat, least disturbed by others.
     best = float(np.min(seconds))
     return {"threads": runtime.settings()["threads"], "elements": n,
             "median_s": float(np.median(seconds)), "min_s": best,
             "gb_per_s": 3 * 8 * n / best / 1e9,
-            "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / best) * 1e9}
+            "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / best) * 1e9,
+            "compute_s": float(np.min(fastest(compute)))}
 
 
 def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
@@ -448,14 +473,21 @@ def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
 
 def floor_line(floor: pd.DataFrame) -> str:
     """The memory floor in one line: bandwidth and ns per cell per sweep, by threads, and
-    the bandwidth's gain over the fewest threads (what a solve bound by memory can gain)."""
+    the bandwidth's gain over the fewest threads (what a solve bound by memory can gain);
+    then the compute reference's gain (what a solve bound by its arithmetic can gain)."""
     first = floor.iloc[0]
     parts = [f"{r.threads} thread(s) {r.gb_per_s:.1f} GB/s = "
              f"{r.floor_ns_per_cell_sweep:.2f} ns/cell/sweep"
              + (f" ({r.gb_per_s / first.gb_per_s:.2f}x {int(first.threads)} thread(s))"
                 if r.threads != first.threads else "") for r in floor.itertuples()]
-    return (f"memory floor (STREAM triad, {TRIAD_ELEMENTS} float64, "
+    gains = [f"{r.threads} thread(s) {first.compute_s / r.compute_s:.2f}x"
+             for r in floor.itertuples() if r.threads != first.threads]
+    line = (f"memory floor (STREAM triad, {TRIAD_ELEMENTS} float64, "
             f"{RELAX_BYTES_PER_CELL} B per relaxed cell): " + "; ".join(parts))
+    if gains:
+        line += (f"\ncompute reference (square roots in registers, no memory) against "
+                 f"{int(first.threads)} thread(s): " + "; ".join(gains))
+    return line
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -60,12 +60,40 @@ def _instance(name: str, shape: tuple[int, int]):
     return inst
 
 
-def _run(inst, problem, out: np.ndarray | None = None):
-    """Solve ``problem`` on ``inst``: (T into ``out`` or a fresh array, iterations)."""
-    iterations = inst.solve(problem)
+def _run(inst, problem, out: np.ndarray | None = None, phases: dict | None = None):
+    """Solve ``problem`` on ``inst``: (T into ``out`` or a fresh array, iterations).
+
+    ``phases``: given, it gets the seconds of the load, the solver's own loop and the
+    store (``load_s``, ``iterate_s``, ``store_s``), each phase's kernels finished
+    (``ti.sync``) before the next phase's clock starts.
+    """
+    clock = _Clock(phases)
+    inst.load(problem)
+    clock.lap("load_s")
+    iterations = inst.iterate()
+    clock.lap("iterate_s")
     T = inst.result(np.empty(problem.shape) if out is None else out)
+    clock.lap("store_s")
     inst.compiled.add(inst.variant(problem.shape))  # every kernel it ran is compiled now
     return T, iterations
+
+
+class _Clock:
+    """Seconds per phase into ``phases`` (nothing, not even a sync, when it is None)."""
+
+    def __init__(self, phases: dict | None):
+        self.phases = phases
+        self.last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        if self.phases is None:
+            return
+        import taichi as ti
+
+        ti.sync()
+        now = time.perf_counter()
+        self.phases[name] = now - self.last
+        self.last = now
 
 
 def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=False, out=None):
@@ -82,8 +110,13 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     solver : {"relax", "fmm"}
         Parallel relaxation or serial fast marching; same equations, same result.
     return_info : bool
-        Also return ``{"solver", "iterations", "seconds", "shape"}``; iterations are
-        sweeps for relax (the last one changed nothing), heap pops for fmm.
+        Also return ``{"solver", "iterations", "seconds", "shape", "phases"}``;
+        iterations are sweeps for relax (the last one changed nothing), heap pops for
+        fmm; ``phases``: ``validate_s`` (the arguments' checks and the seeds, numpy,
+        before ``seconds`` starts) and where ``seconds`` went: ``load_s`` (the kernel that
+        fills the fields), ``iterate_s`` (the sweeps or the march) and ``store_s`` (the
+        copy into ``T``); with the info asked for, each phase's kernels are waited for
+        before the next phase starts.
     out : (n, m) float64 ndarray, optional
         Where to write ``T`` (C-contiguous, writeable), as numpy's ``out=``: for callers
         that solve grids of one shape again and again. A fresh array otherwise; one of
@@ -99,18 +132,21 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     from tigrid.planning.eikonal._common import check_out, prepare
 
     name = _solver_name(solver)
+    start = time.perf_counter()
     problem = prepare(speed, source, spacing)
     if out is not None:
         check_out(out, problem.shape)
-    start = time.perf_counter()
-    T, iterations = _solve_prepared(name, problem, out)
+    prepared = time.perf_counter()
+    phases = {"validate_s": prepared - start} if return_info else None
+    T, iterations = _run(_instance(name, problem.shape), problem, out, phases)
     if not return_info:
         return T
     info = {
         "solver": name,
         "iterations": int(iterations),
-        "seconds": time.perf_counter() - start,
+        "seconds": time.perf_counter() - prepared,
         "shape": problem.shape,
+        "phases": phases,
     }
     return T, info
 

@@ -313,6 +313,15 @@ class GridSolver:
                    self.serial(problem.shape))
         self.shape = problem.shape
 
+    def iterate(self, **options) -> int:
+        """Solve the problem loaded (the solver's own loop); returns its iterations."""
+        raise NotImplementedError
+
+    def solve(self, problem: Problem, **options) -> int:
+        """:meth:`load` ``problem``, then :meth:`iterate` (with ``options``)."""
+        self.load(problem)
+        return self.iterate(**options)
+
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
         """Shared finalisation: arrival times of the problem loaded last, inf where the
         front never arrived (into ``out``, float64 C-contiguous of its shape, when given)."""

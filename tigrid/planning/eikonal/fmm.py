@@ -8,6 +8,7 @@ make it Alive, and recompute each non-Alive neighbour by Eq. 7 (the shared
 binary min-heap keyed by T, with each cell's heap position stored for decrease-key.
 """
 
+import numpy as np
 import taichi as ti
 
 from tigrid.planning.eikonal._common import INF, GridSolver, Problem, godunov_update
@@ -29,6 +30,8 @@ class FMMSolver(GridSolver):
         self.heap_t = ti.field(ti.f64, shape=capacity)
         self.heap_c = ti.field(ti.i32, shape=capacity)
         self.pops = ti.field(ti.i32, shape=1)
+        self._seeds: tuple[np.ndarray, ...] | None = None  # of the problem loaded: rows,
+        # columns and which are sources (the march starts from them)
 
     @ti.func
     def _sift_up(self, k, t, c):
@@ -133,8 +136,14 @@ class FMMSolver(GridSolver):
                                 size += 1
             self.pops[0] = pops
 
-    def solve(self, problem: Problem) -> int:
-        """March until the band is empty; returns the heap pops."""
-        self.load(problem)
-        self._march(problem.seed_i, problem.seed_j, problem.seed_src)
+    def load(self, problem: Problem) -> None:
+        """The shared load, and the seeds kept for the march."""
+        super().load(problem)
+        self._seeds = problem.seed_i, problem.seed_j, problem.seed_src
+
+    def iterate(self) -> int:
+        """March the problem loaded until the band is empty; returns the heap pops."""
+        if self.shape is None:
+            raise RuntimeError("no problem has been loaded")
+        self._march(*self._seeds)
         return int(self.pops[0])

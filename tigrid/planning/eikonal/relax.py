@@ -51,7 +51,6 @@ import taichi as ti
 from tigrid import runtime
 from tigrid.planning.eikonal._common import (
     GridSolver,
-    Problem,
     godunov_update,
     smaller,
 )
@@ -351,22 +350,23 @@ class RelaxSolver(GridSolver):
             if 0 <= i + di < g[0] and 0 <= j + dj < g[1]:
                 self.dirty[(i + di) // self.tile * g[3] + (j + dj) // self.tile] = 1
 
-    def solve(self, problem: Problem, *, dataflow: bool | None = None,
-              max_sweeps: int | None = None) -> int:
-        """Relax to the fixed point; returns the number of sweeps (the last changed nothing).
+    def iterate(self, *, dataflow: bool | None = None, max_sweeps: int | None = None) -> int:
+        """Relax the problem loaded to the fixed point; returns the number of sweeps (the
+        last changed nothing).
 
         ``dataflow``: one launch per sweep with the ready queue (default on the CPU), or
         one launch per tile-anti-diagonal (default elsewhere). Same values either way.
         """
+        if self.shape is None:
+            raise RuntimeError("no problem has been loaded")
         if dataflow is None:
             dataflow = runtime.is_cpu()
-        n, m = problem.shape
-        nI, nJ = tiles(problem.shape, self.tile)
-        workers = runtime.settings()["threads"] if self.queued(problem.shape) else 1
+        n, m = self.shape
+        nI, nJ = tiles(self.shape, self.tile)
+        workers = runtime.settings()["threads"] if self.queued(self.shape) else 1
         if max_sweeps is None:
             max_sweeps = 4 * (n + m) + 8  # far beyond any real case: a guard
-        self.load(problem)  # also clears dirty and changed (_reset_state)
-        before = 0
+        before = 0  # the load cleared dirty and changed (_reset_state)
         sweeps = 0
         while True:
             si, sj = DIRECTIONS[sweeps % 4]
