@@ -395,20 +395,62 @@ def test_return_info_and_solver_enum():
 
 
 @pytest.mark.parametrize("solver", ["relax", "fmm"])
-def test_info_says_where_the_time_went(solver):
-    # validate_s comes before `seconds` starts; the load, the solver's loop and the store
-    # are what `seconds` holds (and a little Python around them).
-    from tigrid.study.harness import build_grid
-
-    speed, source, spacing = build_grid("random", 96)
+def test_timing_the_phases_changes_nothing(solver):
+    speed, source = random_map((96, 80), 3)
     out = np.empty(speed.shape)
-    T, info = solve(speed, source, spacing, solver=solver, return_info=True, out=out)
-    phases = info["phases"]
-    assert list(phases) == ["validate_s", "load_s", "iterate_s", "store_s"]
-    assert all(value >= 0 for value in phases.values())
-    assert phases["load_s"] + phases["iterate_s"] + phases["store_s"] <= info["seconds"]
-    # Timing the phases changes nothing of the result.
-    assert T is out and np.array_equal(T, solve(speed, source, spacing, solver=solver))
+    T, info = solve(speed, source, solver=solver, return_info=True, out=out)
+    assert list(info["phases"]) == ["validate_s", "load_s", "iterate_s", "store_s"]
+    assert T is out and np.array_equal(T, solve(speed, source, solver=solver))
+    assert info["iterations"] == solve(speed, source, solver=solver, return_info=True)[1][
+        "iterations"]
+
+
+def test_each_phase_is_timed_where_it_runs(monkeypatch):
+    # A solver whose load, loop and store take known times, and a validation that does:
+    # each phase gets at least its own time (labels swapped, or a phase timed from the
+    # wrong clock, would fail), its kernels are waited for three times, and without the
+    # info asked for nothing is timed or waited for.
+    import time
+
+    import taichi as ti
+
+    from tigrid.planning import eikonal
+    from tigrid.planning.eikonal import _common
+
+    class Timed:
+        capacity, compiled = 1 << 20, set()
+
+        def variant(self, shape):
+            return shape
+
+        def load(self, problem):
+            time.sleep(0.02)
+
+        def iterate(self):
+            time.sleep(0.04)
+            return 7
+
+        def result(self, out):
+            time.sleep(0.01)
+            return out
+
+    prepare = _common.prepare
+
+    def slow_prepare(*args):
+        time.sleep(0.03)
+        return prepare(*args)
+
+    syncs = []
+    monkeypatch.setattr(eikonal, "_instance", lambda name, shape: Timed())
+    monkeypatch.setattr(_common, "prepare", slow_prepare)
+    monkeypatch.setattr(ti, "sync", lambda: syncs.append(1))
+    T, info = solve(np.ones((4, 5)), (0, 0), return_info=True, out=np.empty((4, 5)))
+    least = {"validate_s": 0.03, "load_s": 0.02, "iterate_s": 0.04, "store_s": 0.01}
+    assert all(info["phases"][key] >= seconds for key, seconds in least.items())
+    assert info["iterations"] == 7 and len(syncs) == 3
+    assert info["seconds"] >= 0.07  # from the load on: the validation is not in it
+    solve(np.ones((4, 5)), (0, 0), out=np.empty((4, 5)))
+    assert len(syncs) == 3
 
 
 def _compiled_kernels() -> int:

@@ -51,17 +51,20 @@ def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame
 
     ``floor`` (:func:`tigrid.study.harness.memory_floor`): relax's ns per cell per sweep is
     divided by the floor at its thread count (``x_floor``; 1 would be at the bandwidth).
+    ``iterate_ms``: the median of the solves' ``iterate_s`` phase (the solver's own
+    loop; none for scikit-fmm), and ``x_iterate_vs_1_thread`` relax's on one thread
+    over it.
     """
     keys = ["grid", "size", "solver", "threads"]
-    g = runs.groupby(keys, sort=False)
+    # Empty (NaN, or None in an all-skfmm table) where no phase was measured.
     runs = runs.assign(iterate_s=pd.to_numeric(runs["iterate_s"], errors="coerce"))
+    g = runs.groupby(keys, sort=False)
     out = g.agg(cells=("cells", "first"), median_s=("seconds", "median"),
-                min_s=("seconds", "min"), iterations=("iterations", "first"),
-                first_call_s=("warmup_s", "first"), repeats=("seconds", "count"),
-                backend=("backend", "first")).reset_index()
-    out["iterate_s"] = runs.groupby(keys, sort=False)["iterate_s"].median().to_numpy()
+                min_s=("seconds", "min"), iterate_s=("iterate_s", "median"),
+                iterations=("iterations", "first"), first_call_s=("warmup_s", "first"),
+                repeats=("seconds", "count"), backend=("backend", "first")).reset_index()
 
-    def over(column: str, reference) -> pd.array:
+    def over(column: str, reference) -> pd.arrays.FloatingArray:
         """The ``column`` of each row's ``reference`` case over the row's own (NA where
         there is no such case or no value)."""
         by_case = out.set_index(keys)[column]
@@ -78,7 +81,7 @@ def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame
     out["x_vs_skfmm"] = over("median_s", skfmm)
     out["x_vs_1_thread"] = over("median_s", one_thread)
     out["x_iterate_vs_1_thread"] = over("iterate_s", one_thread)
-    out["iterate_ms"] = out["iterate_s"] * 1e3
+    out["iterate_ms"] = pd.array(out["iterate_s"] * 1e3, "Float64")
     out["median_ms"] = out["median_s"] * 1e3
     out["min_ms"] = out["min_s"] * 1e3
     out["ns_per_cell"] = out["median_s"] / out["cells"] * 1e9

@@ -56,7 +56,6 @@ RUN_COLUMNS = ("grid", "size", "n_s", "n_t", "cells", "solver", "threads", "repe
                "backend") + PHASES
 
 
-
 # -- grids -------------------------------------------------------------------------------------
 
 
@@ -432,7 +431,7 @@ def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
                 x = ti.sqrt(x * 1.000001 + 0.5)
             a[lane] = x
 
-    def fastest(kernel) -> list[float]:
+    def times(kernel) -> list[float]:
         kernel()  # compile (and, for the triad, touch every page)
         ti.sync()
         seconds = []
@@ -444,14 +443,14 @@ def triad_worker(repeats: int = TRIAD_REPEATS) -> dict:
         return seconds
 
     fill()
-    seconds = fastest(triad)
+    seconds = times(triad)
     # The floor is the best the memory does: the fastest repeat, least disturbed by others.
     best = float(np.min(seconds))
     return {"threads": runtime.settings()["threads"], "elements": n,
             "median_s": float(np.median(seconds)), "min_s": best,
             "gb_per_s": 3 * 8 * n / best / 1e9,
             "floor_ns_per_cell_sweep": RELAX_BYTES_PER_CELL / (3 * 8 * n / best) * 1e9,
-            "compute_s": float(np.min(fastest(compute)))}
+            "compute_s": float(np.min(times(compute)))}
 
 
 def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
@@ -474,7 +473,8 @@ def memory_floor(threads: Iterable[int]) -> pd.DataFrame:
 def floor_line(floor: pd.DataFrame) -> str:
     """The memory floor in one line: bandwidth and ns per cell per sweep, by threads, and
     the bandwidth's gain over the fewest threads (what a solve bound by memory can gain);
-    then the compute reference's gain (what a solve bound by its arithmetic can gain)."""
+    with more than one thread count, a second line with the compute reference's gains
+    (what a solve bound by its arithmetic can gain)."""
     first = floor.iloc[0]
     parts = [f"{r.threads} thread(s) {r.gb_per_s:.1f} GB/s = "
              f"{r.floor_ns_per_cell_sweep:.2f} ns/cell/sweep"

@@ -60,14 +60,13 @@ def _instance(name: str, shape: tuple[int, int]):
     return inst
 
 
-def _run(inst, problem, out: np.ndarray | None = None, phases: dict | None = None):
+def _run(inst, problem, out: np.ndarray | None = None, clock: _Clock | None = None):
     """Solve ``problem`` on ``inst``: (T into ``out`` or a fresh array, iterations).
 
-    ``phases``: given, it gets the seconds of the load, the solver's own loop and the
-    store (``load_s``, ``iterate_s``, ``store_s``), each phase's kernels finished
-    (``ti.sync``) before the next phase's clock starts.
+    ``clock``: where the load, the solver's own loop and the store go (``load_s``,
+    ``iterate_s``, ``store_s``; see :class:`_Clock`).
     """
-    clock = _Clock(phases)
+    clock = clock or _Clock(None)
     inst.load(problem)
     clock.lap("load_s")
     iterations = inst.iterate()
@@ -79,13 +78,15 @@ def _run(inst, problem, out: np.ndarray | None = None, phases: dict | None = Non
 
 
 class _Clock:
-    """Seconds per phase into ``phases`` (nothing, not even a sync, when it is None)."""
+    """Seconds per phase into ``phases``, each phase's kernels finished (``ti.sync``)
+    before the next phase starts; nothing, not even a sync, when ``phases`` is None."""
 
     def __init__(self, phases: dict | None):
         self.phases = phases
         self.last = time.perf_counter()
 
     def lap(self, name: str) -> None:
+        """End the phase ``name`` (begun at the last lap, or when the clock was made)."""
         if self.phases is None:
             return
         import taichi as ti
@@ -110,13 +111,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     solver : {"relax", "fmm"}
         Parallel relaxation or serial fast marching; same equations, same result.
     return_info : bool
-        Also return ``{"solver", "iterations", "seconds", "shape", "phases"}``;
-        iterations are sweeps for relax (the last one changed nothing), heap pops for
-        fmm; ``phases``: ``validate_s`` (the arguments' checks and the seeds, numpy,
-        before ``seconds`` starts) and where ``seconds`` went: ``load_s`` (the kernel that
-        fills the fields), ``iterate_s`` (the sweeps or the march) and ``store_s`` (the
-        copy into ``T``); with the info asked for, each phase's kernels are waited for
-        before the next phase starts.
+        Also return ``info`` (below).
     out : (n, m) float64 ndarray, optional
         Where to write ``T`` (C-contiguous, writeable), as numpy's ``out=``: for callers
         that solve grids of one shape again and again. A fresh array otherwise; one of
@@ -128,6 +123,15 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
     T : (n, m) float64 ndarray
         Arrival time (in the units of spacing / speed); 0 on the sources, ``inf`` on
         forbidden cells and wherever the front never arrives. ``out`` when given.
+    info : dict
+        With ``return_info``: ``solver``, ``iterations`` (sweeps for relax, the last one
+        changed nothing; heap pops for fmm), ``seconds``, ``shape`` and ``phases``:
+        ``validate_s`` (the arguments' checks and the seeds, numpy, before ``seconds``
+        starts), then where ``seconds`` went, ``load_s`` (getting the solver, which on
+        the first solve of a process or when the fields grow means Taichi's start and
+        the fields' allocation, and the kernel that fills the fields), ``iterate_s`` (the
+        sweeps or the march) and ``store_s`` (the copy into ``T``). With the info asked
+        for, each phase's kernels are waited for (``ti.sync``) before the next starts.
     """
     from tigrid.planning.eikonal._common import check_out, prepare
 
@@ -138,7 +142,7 @@ def solve(speed, source, spacing=(1.0, 1.0), *, solver="relax", return_info=Fals
         check_out(out, problem.shape)
     prepared = time.perf_counter()
     phases = {"validate_s": prepared - start} if return_info else None
-    T, iterations = _run(_instance(name, problem.shape), problem, out, phases)
+    T, iterations = _solve_prepared(name, problem, out, phases)
     if not return_info:
         return T
     info = {
@@ -244,9 +248,13 @@ def _packs(prepared):
     return pack_shapes([p.shape for p in prepared], [(p.hx, p.hy) for p in prepared])
 
 
-def _solve_prepared(name: str, problem, out: np.ndarray | None = None):
-    """:func:`solve` of a validated problem: (T, iterations)."""
-    return _run(_instance(name, problem.shape), problem, out)
+def _solve_prepared(name: str, problem, out: np.ndarray | None = None,
+                    phases: dict | None = None):
+    """:func:`solve` of a validated problem: (T, iterations); ``phases`` as in
+    :func:`solve`'s info (``load_s`` includes getting the solver: Taichi's start and the
+    fields' allocation, when they happen)."""
+    clock = _Clock(phases)
+    return _run(_instance(name, problem.shape), problem, out, clock)
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:

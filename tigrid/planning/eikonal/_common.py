@@ -314,7 +314,8 @@ class GridSolver:
         self.shape = problem.shape
 
     def iterate(self, **options) -> int:
-        """Solve the problem loaded (the solver's own loop); returns its iterations."""
+        """Solve the problem loaded (the solver's own loop); returns its iterations. Once
+        per :meth:`load`: the loop starts from the state the load sets up."""
         raise NotImplementedError
 
     def solve(self, problem: Problem, **options) -> int:

@@ -30,8 +30,9 @@ class FMMSolver(GridSolver):
         self.heap_t = ti.field(ti.f64, shape=capacity)
         self.heap_c = ti.field(ti.i32, shape=capacity)
         self.pops = ti.field(ti.i32, shape=1)
-        self._seeds: tuple[np.ndarray, ...] | None = None  # of the problem loaded: rows,
-        # columns and which are sources (the march starts from them)
+        # The seeds of the problem loaded (rows, columns, which are sources): the march
+        # starts from them.
+        self._seeds: tuple[np.ndarray, ...] | None = None
 
     @ti.func
     def _sift_up(self, k, t, c):
@@ -142,8 +143,9 @@ class FMMSolver(GridSolver):
         self._seeds = problem.seed_i, problem.seed_j, problem.seed_src
 
     def iterate(self) -> int:
-        """March the problem loaded until the band is empty; returns the heap pops."""
-        if self.shape is None:
+        """March the problem loaded until the band is empty; returns the heap pops (once
+        per load: the march leaves the heap empty)."""
+        if self._seeds is None:
             raise RuntimeError("no problem has been loaded")
         self._march(*self._seeds)
         return int(self.pops[0])

@@ -352,7 +352,7 @@ class RelaxSolver(GridSolver):
 
     def iterate(self, *, dataflow: bool | None = None, max_sweeps: int | None = None) -> int:
         """Relax the problem loaded to the fixed point; returns the number of sweeps (the
-        last changed nothing).
+        last changed nothing). Once per load, which clears the change counts it reads.
 
         ``dataflow``: one launch per sweep with the ready queue (default on the CPU), or
         one launch per tile-anti-diagonal (default elsewhere). Same values either way.
