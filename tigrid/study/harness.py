@@ -48,9 +48,9 @@ N_RECTANGLES = 30
 SEED = 2002
 PAPER2 = "scenarios/paper_example2.toml"
 
-# One row per timed solve, in this order (the README documents them for runs.csv).
 # Where a tigrid solve's time goes (eikonal.solve's info["phases"]; empty for scikit-fmm).
 PHASES = ("validate_s", "load_s", "iterate_s", "store_s")
+# One row per timed solve, in this order (the README documents them for runs.csv).
 RUN_COLUMNS = ("grid", "size", "n_s", "n_t", "cells", "solver", "threads", "repeat",
                "seconds", "iterations", "reached", "t_max", "warmup_s", "init_s", "build_s",
                "backend") + PHASES
