@@ -143,8 +143,9 @@ def plan_cases(grids: Iterable[str], sizes: Iterable[int], solvers: Iterable[str
 # -- the worker --------------------------------------------------------------------------------
 
 
-def _skfmm(speed, source, spacing) -> Callable[[], tuple[np.ndarray, int | None]]:
-    """scikit-fmm's first-order travel time on the same problem (forbidden cells masked)."""
+def _skfmm(speed, source, spacing) -> Callable[[], tuple[np.ndarray, int | None, dict]]:
+    """scikit-fmm's first-order travel time on the same problem (forbidden cells masked):
+    ``(T, None, phases)``, as :func:`serve`'s solves give, with no phase measured."""
     import skfmm
 
     phi = np.ones_like(speed)
@@ -154,7 +155,7 @@ def _skfmm(speed, source, spacing) -> Callable[[], tuple[np.ndarray, int | None]
 
     def run():
         T = skfmm.travel_time(phi, positive, dx=list(spacing), order=1)
-        return np.ma.filled(T, np.inf), None
+        return np.ma.filled(T, np.inf), None, dict.fromkeys(PHASES)
 
     return run
 
@@ -169,7 +170,6 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
     if case.solver == "skfmm":
         init_s, backend = 0.0, "scikit-fmm"
         solve = _skfmm(speed, source, spacing)
-        phases = dict.fromkeys(PHASES)
     else:
         from tigrid import runtime
         from tigrid.planning.eikonal import solve as eikonal_solve
@@ -183,13 +183,11 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
         # and again would (``out=``): a fresh one of 32 MiB or more costs a page fault per 4 kB
         # page, which on this kind of machine varies several-fold from call to call.
         out = np.empty(speed.shape)
-        phases = {}
 
         def solve():
             T, info = eikonal_solve(speed, source, spacing, solver=case.solver,
                                     return_info=True, out=out)
-            phases.update(info["phases"])
-            return T, info["iterations"]
+            return T, info["iterations"], info["phases"]
 
     clock = time.perf_counter()
     solve()
@@ -197,7 +195,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
     print(json.dumps({"ready": True}), file=replies, flush=True)
     for repeat, _ in enumerate(requests):
         clock = time.perf_counter()
-        T, iterations = solve()
+        T, iterations, phases = solve()
         seconds = time.perf_counter() - clock
         finite = np.isfinite(T)
         print(json.dumps({

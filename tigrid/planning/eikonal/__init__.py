@@ -44,9 +44,8 @@ def _instance(name: str, shape: tuple[int, int]):
     """The solver ``name`` with fields that hold a grid of ``shape`` (grown if need be)."""
     from tigrid.planning.eikonal._common import padded_cells
 
-    cells = padded_cells(shape)
     inst = _cache.get(name)
-    if inst is None or inst.capacity < cells:
+    if inst is None or not inst.holds(shape):
         from tigrid import runtime
 
         runtime.ensure_init()
@@ -55,26 +54,10 @@ def _instance(name: str, shape: tuple[int, int]):
         else:
             from tigrid.planning.eikonal.fmm import FMMSolver as cls
         # The old fields stay allocated (see GridSolver): doubling bounds them by the new.
-        capacity = max(cells, MIN_CELLS, 2 * inst.capacity if inst is not None else 0)
+        capacity = max(padded_cells(shape), MIN_CELLS,
+                       2 * inst.capacity if inst is not None else 0)
         inst = _cache[name] = cls(capacity)
     return inst
-
-
-def _run(inst, problem, out: np.ndarray | None = None, clock: _Clock | None = None):
-    """Solve ``problem`` on ``inst``: (T into ``out`` or a fresh array, iterations).
-
-    ``clock``: where the load, the solver's own loop and the store go (``load_s``,
-    ``iterate_s``, ``store_s``; see :class:`_Clock`).
-    """
-    clock = clock or _Clock(None)
-    inst.load(problem)
-    clock.lap("load_s")
-    iterations = inst.iterate()
-    clock.lap("iterate_s")
-    T = inst.result(np.empty(problem.shape) if out is None else out)
-    clock.lap("store_s")
-    inst.compiled.add(inst.variant(problem.shape))  # every kernel it ran is compiled now
-    return T, iterations
 
 
 class _Clock:
@@ -203,9 +186,9 @@ def solve_many(problems, *, solver="relax") -> list[np.ndarray]:
                                  for k, off in zip(members, offsets, strict=True)])
                  for key in ("seed_i", "seed_j", "seed_t", "seed_src")]
         first = prepared[members[0]]
-        T, _ = _run(_instance(name, shape),
-                    Problem(speed, first.hx, first.hy, seeds[0].astype(np.int32), seeds[1],
-                            seeds[2], seeds[3]), field)
+        T, _ = _solve_prepared(name, Problem(speed, first.hx, first.hy,
+                                             seeds[0].astype(np.int32), seeds[1], seeds[2],
+                                             seeds[3]), field)
         for k, off in zip(members, offsets, strict=True):
             n, m = prepared[k].shape
             out[k] = T[off:off + n, :m].copy()
@@ -250,11 +233,19 @@ def _packs(prepared):
 
 def _solve_prepared(name: str, problem, out: np.ndarray | None = None,
                     phases: dict | None = None):
-    """:func:`solve` of a validated problem: (T, iterations); ``phases`` as in
-    :func:`solve`'s info (``load_s`` includes getting the solver: Taichi's start and the
-    fields' allocation, when they happen)."""
+    """:func:`solve` of a validated problem: (T into ``out`` or a fresh array,
+    iterations); ``phases`` as in :func:`solve`'s info (``load_s`` includes getting the
+    solver: Taichi's start and the fields' allocation, when they happen)."""
     clock = _Clock(phases)
-    return _run(_instance(name, problem.shape), problem, out, clock)
+    inst = _instance(name, problem.shape)
+    inst.load(problem)
+    clock.lap("load_s")
+    iterations = inst.iterate()
+    clock.lap("iterate_s")
+    T = inst.result(np.empty(problem.shape) if out is None else out)
+    clock.lap("store_s")
+    inst.compiled.add(inst.variant(problem.shape))  # every kernel it ran is compiled now
+    return T, iterations
 
 
 def warm_up_many(shapes, spacings, solver="relax") -> float:
@@ -279,13 +270,10 @@ def warm_up(shape: tuple[int, int], solver="relax") -> float:
     or of the ready queue). Returns the seconds it took (0.0 when the solver was ready):
     callers that time their solves keep Taichi's JIT compilation apart with it.
     """
-    from tigrid.planning.eikonal._common import padded_cells
-
     name = _solver_name(solver)
     shape = (int(shape[0]), int(shape[1]))
     inst = _cache.get(name)
-    if (inst is not None and inst.capacity >= padded_cells(shape)
-            and inst.variant(shape) in inst.compiled):
+    if inst is not None and inst.holds(shape) and inst.variant(shape) in inst.compiled:
         return 0.0
     start = time.perf_counter()
     solve(np.ones(shape), (0, 0), solver=name)

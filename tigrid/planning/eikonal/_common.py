@@ -305,13 +305,23 @@ class GridSolver:
         """Shared initialisation: the shape and spacing, slowness, T = inf, then the seeds
         (``problem`` must fit: :func:`padded_cells` at most ``capacity``)."""
         cells = padded_cells(problem.shape)
-        if cells > self.capacity:
+        if not self.holds(problem.shape):
             raise ValueError(f"a grid of shape {problem.shape} needs {cells} cells, these "
                              f"fields hold {self.capacity}")
         self._load(problem.speed, problem.seed_i, problem.seed_j, problem.seed_t, problem.hx,
                    problem.hy, *root_constants(problem.hx, problem.hy),
                    self.serial(problem.shape))
         self.shape = problem.shape
+
+    def holds(self, shape: tuple[int, int]) -> bool:
+        """Whether these fields hold a grid of ``shape`` (its :func:`padded_cells`)."""
+        return padded_cells(shape) <= self.capacity
+
+    def loaded(self) -> tuple[int, int]:
+        """The shape of the problem loaded last (RuntimeError when none is)."""
+        if self.shape is None:
+            raise RuntimeError("no problem has been loaded")
+        return self.shape
 
     def iterate(self, **options) -> int:
         """Solve the problem loaded (the solver's own loop); returns its iterations. Once
@@ -326,10 +336,9 @@ class GridSolver:
     def result(self, out: np.ndarray | None = None) -> np.ndarray:
         """Shared finalisation: arrival times of the problem loaded last, inf where the
         front never arrived (into ``out``, float64 C-contiguous of its shape, when given)."""
-        if self.shape is None:
-            raise RuntimeError("no problem has been loaded")
+        shape = self.loaded()
         if out is None:
-            out = np.empty(self.shape, dtype=np.float64)
-        check_out(out, self.shape)
-        self._store(out, self.serial(self.shape))
+            out = np.empty(shape, dtype=np.float64)
+        check_out(out, shape)
+        self._store(out, self.serial(shape))
         return out

@@ -145,7 +145,6 @@ class FMMSolver(GridSolver):
     def iterate(self) -> int:
         """March the problem loaded until the band is empty; returns the heap pops (once
         per load: the march leaves the heap empty)."""
-        if self._seeds is None:
-            raise RuntimeError("no problem has been loaded")
+        self.loaded()  # and with it its seeds
         self._march(*self._seeds)
         return int(self.pops[0])

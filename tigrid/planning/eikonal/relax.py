@@ -357,13 +357,12 @@ class RelaxSolver(GridSolver):
         ``dataflow``: one launch per sweep with the ready queue (default on the CPU), or
         one launch per tile-anti-diagonal (default elsewhere). Same values either way.
         """
-        if self.shape is None:
-            raise RuntimeError("no problem has been loaded")
+        shape = self.loaded()
         if dataflow is None:
             dataflow = runtime.is_cpu()
-        n, m = self.shape
-        nI, nJ = tiles(self.shape, self.tile)
-        workers = runtime.settings()["threads"] if self.queued(self.shape) else 1
+        n, m = shape
+        nI, nJ = tiles(shape, self.tile)
+        workers = runtime.settings()["threads"] if self.queued(shape) else 1
         if max_sweeps is None:
             max_sweeps = 4 * (n + m) + 8  # far beyond any real case: a guard
         before = 0  # the load cleared dirty and changed (_reset_state)
