@@ -28,15 +28,21 @@ def test_near_pairs_are_a_subset_and_lanes_never_meet():
 
 def test_bench_plan_writes_one_row_per_size(tmp_path, capsys):
     out = tmp_path / "fleet.csv"
-    assert main(["bench", "plan", "--robots", "2,3", "--density", "sparse", "--csv",
-                 str(out)]) == 0
+    assert main(["bench", "plan", "--robots", "2,3", "--density", "sparse", "--processes",
+                 "2", "--csv", str(out)]) == 0
     text = capsys.readouterr().out
     assert "load average" in text and "time grows as robots^" in text
+    assert "x the wall time" in text
     table = pd.read_csv(out)
     assert list(table.columns) == list(COLUMNS)
     assert list(table["robots"]) == [2, 3] and list(table["obstacles"]) == [4, 6]
+    assert (table["processes"] == 2).all()
     assert (table["planned"] + table["unchanged"] + table["infeasible"] == table["robots"]).all()
     assert (table["total_s"] == table["plan_s"] + table["verify_plan_s"]).all()
+    # The process's CPU time over the same plans and checks, and its ratio to the wall.
+    assert (table["cpu_s"] > 0).all()
+    assert table["cpu_per_wall"].to_numpy() == pytest.approx(
+        (table["cpu_s"] / table["total_s"]).to_numpy())
 
 
 def test_several_seeds_sum_their_fleets():

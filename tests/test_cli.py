@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from untimed import untimed
 
 from tigrid.cli import main
 from tigrid.errors import ScenarioError
@@ -202,3 +203,13 @@ def test_export_of_a_bad_plan_file_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("tigrid: error:") and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_plan_with_worker_processes_writes_the_same_plan(tmp_path):
+    fleet = tmp_path / "fleet.toml"
+    assert main(["generate", "fleet", "--robots", "4", "--obstacles", "6", "--density",
+                 "dense", "-o", str(fleet)]) == 0
+    one, two = tmp_path / "one.json", tmp_path / "two.json"
+    assert main(["plan", str(fleet), "-o", str(one)]) == 0
+    assert main(["plan", str(fleet), "--processes", "2", "-o", str(two)]) == 0
+    assert untimed(json.loads(two.read_text())) == untimed(json.loads(one.read_text()))

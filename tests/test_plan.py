@@ -10,7 +10,7 @@ from untimed import untimed
 
 from tigrid.check.verify import encounter, object_motion, verify_plan
 from tigrid.model.geometry import path_of
-from tigrid.model.plan import Plan, load_plan
+from tigrid.model.plan import Plan, Status, load_plan
 from tigrid.model.scenario import load_scenario, parse_scenario
 from tigrid.planning.planner import plan
 from tigrid.planning.stg import build_stg
@@ -473,6 +473,58 @@ def test_a_robot_starts_as_soon_as_the_robots_it_depends_on_are_planned(monkeypa
     assert names(window.done(2, (None, ()))) == []
     assert names(window.done(1, (None, ()))) == robots[3:5]
     assert window.mates[robots[4]] == [robots[3]]
+
+
+def test_robots_planned_in_worker_processes_get_the_plans_of_one_process():
+    # Lanes 10 apart: the six robots fall into six groups, cut into two parts of three,
+    # each planned in a worker process; the plans (min clearances to the other part's
+    # robots included) and the legs are those of planning in this process.
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=6, obstacles=12, density="dense"))
+    here = plan(scenario)
+    apart = plan(scenario, processes=2)
+    assert planner._Workers.key[0] == 2
+    assert untimed(apart.plan.to_dict()) == untimed(here.plan.to_dict())
+    assert {o.status for o in here.plan.objects if o.controllable} >= {Status.PLANNED}
+    assert here.legs.keys() == apart.legs.keys()
+    for name, legs in here.legs.items():
+        assert all(np.array_equal(a.T, b.T) and np.array_equal(a.speed_path, b.speed_path)
+                   and np.array_equal(a.stg.forbidden, b.stg.forbidden)
+                   for a, b in zip(legs, apart.legs[name], strict=True))
+    assert plan(scenario, processes=2, keep_legs=False).legs == {}
+    # No obstacle: every clearance is the one to the next lane, in the other part.
+    empty = parse_scenario(fleet(1, robots=4, obstacles=0, density="dense"))
+    clearances = [o.min_clearance for o in plan(empty, processes=2).plan.objects]
+    assert clearances == [o.min_clearance for o in plan(empty).plan.objects]
+    assert clearances[1:] == [6.0] * 3
+
+
+def test_parts_keep_robots_that_depend_on_each_other_together(monkeypatch, scenarios_dir):
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=6, obstacles=8, density="dense"))
+    robots = [o.name for o in scenario.controllable()]
+    # Independent robots: balanced parts, in priority order.
+    assert planner._parts(scenario, scenario.planning, 2) == [robots[0::2], robots[1::2]]
+    assert planner._parts(scenario, scenario.planning, 4) == [
+        robots[0::4], robots[1::4], robots[2:3], robots[3:4]]
+    # Robot k depends on robot k - 2 (made up): two chains, one per part, whatever the
+    # number of processes.
+    index = {name: k for k, name in enumerate(robots)}
+    monkeypatch.setattr(planner, "_independent", lambda scenario, settings, obj, others:
+                        np.array([index[obj.name] - index[o.name] != 2 for o in others]))
+    assert planner._parts(scenario, scenario.planning, 2) == [robots[0::2], robots[1::2]]
+    assert planner._parts(scenario, scenario.planning, 3) == [robots[0::2], robots[1::2]]
+    # Robots that may come near each other: one part, planned in this process.
+    crowded = load_scenario(scenarios_dir / "crowded.toml")
+    monkeypatch.undo()
+    assert len(planner._parts(crowded, crowded.planning, 2)) == 1
+    monkeypatch.setattr(planner, "_plan_parts", lambda *args: pytest.fail("no parts"))
+    assert untimed(plan(crowded, processes=2).plan.to_dict()) == untimed(
+        plan(crowded).plan.to_dict())
 
 
 def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):

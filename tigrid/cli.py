@@ -78,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--ds", type=_positive_float, help="STG cell length (length units)")
     _add_param_option(plan)
     _add_runtime_options(plan)
+    _add_processes_option(plan)
     plan.add_argument("--json", action="store_true", help="print the plan file to stdout too")
     plan.set_defaults(func=_cmd_plan)
 
@@ -194,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     fleet.add_argument("--profile", choices=[k.value for k in ProfileKind],
                        help="the planner's profile (default: the scenario's, optimal)")
     _add_runtime_options(fleet)
+    _add_processes_option(fleet)
     fleet.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
     fleet.set_defaults(func=_cmd_bench_plan)
     engine = stages.add_parser(
@@ -253,10 +255,12 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
         table = bench_plan.bench_plan(
             args.robots, density, args.repeats, args.seed,
             progress=lambda text: print(f"  running {text}", file=sys.stderr),
-            profile=args.profile, seeds=args.seeds)
+            profile=args.profile, seeds=args.seeds, processes=args.processes)
         print(bench_plan.format_table(table))
         print(f"{density}: time grows as robots^{bench_plan.exponent(table):.2f}; median "
-              f"{table['ms_per_pair'].median():.3g} ms per interacting pair")
+              f"{table['ms_per_pair'].median():.3g} ms per interacting pair; CPU time "
+              f"{table['cpu_per_wall'].min():.2f}-{table['cpu_per_wall'].max():.2f}x the "
+              f"wall time")
         tables.append(table)
     print(harness.load_line("end"))
     if args.csv:
@@ -376,6 +380,13 @@ def _load(args: argparse.Namespace) -> Scenario:
     return scenario
 
 
+def _add_processes_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--processes", type=_positive_int, default=1,
+                        help="plan robots that cannot depend on each other in this many "
+                             "worker processes, one Taichi thread each (default: 1, in "
+                             "this process)")
+
+
 def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-cells", type=_positive_float, metavar="N",
                         help="size budget: the most STG cells (and cells / 10 samples) one "
@@ -403,7 +414,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     # The planner verifies every object it plans; the plan file needs nothing more.
     result = pipeline.run(scenario, solver=args.solver, objective=args.objective,
                           profile=args.profile,
-                          regions=args.regions, ds=args.ds, verify=False, details=False).plan
+                          regions=args.regions, ds=args.ds, verify=False, details=False,
+                          processes=args.processes).plan
     result.write(args.output)
     _warn_fallback()
     if args.json:

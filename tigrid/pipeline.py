@@ -170,7 +170,7 @@ class Run:
 def run(scenario: Scenario, *, solver: str | None = None, objective: str | None = None,
         regions: str | None = None, ds: float | None = None, profile: str | None = None,
         plan_file: str | os.PathLike | None = None, replan: bool = True,
-        verify: bool = True, details: bool = True) -> Run:
+        verify: bool = True, details: bool = True, processes: int = 1) -> Run:
     """Plan ``scenario`` (or load ``plan_file``), verify the plan and measure it.
 
     Parameters
@@ -188,7 +188,10 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
         Verify the shown plan in continuous time.
     details : bool
         Everything a report draws besides: whole-path STGs, nominal conflicts, closest
-        approaches and solver agreement on every leg.
+        approaches and solver agreement on every leg; without it the run keeps no legs.
+    processes : int
+        Plan in this many worker processes where the objects allow it (see
+        :func:`tigrid.planning.planner.plan`).
     """
     timings: dict[str, float] = {}
     clock = time.perf_counter()
@@ -196,7 +199,7 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
     legs: Mapping[str, tuple[Leg, ...]] = {}
     if plan_file is None:
         planned = plan(scenario, solver=solver, objective=objective, regions=regions, ds=ds,
-                       profile=profile)
+                       profile=profile, processes=processes, keep_legs=details)
         shown, legs = planned.plan, planned.legs
         timings["plan_s"] = time.perf_counter() - clock
     else:

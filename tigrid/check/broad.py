@@ -52,6 +52,30 @@ class Window:
         return not self.lo <= self.hi
 
 
+@dataclass(frozen=True, eq=False)
+class Windows:
+    """:func:`windows` of one motion with several: pair ``k``'s :class:`Window` is
+    ``(lo[k], hi[k], outside[k])``, kept as arrays (a fleet's check has hundreds of pairs,
+    most of them empty)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    outside: np.ndarray
+
+    @property
+    def empty(self) -> np.ndarray:
+        """Per pair: it never comes within ``R_i + R_j + margin``."""
+        return ~(self.lo <= self.hi)
+
+    def __len__(self) -> int:
+        return self.lo.size
+
+    def __getitem__(self, k: int) -> Window:
+        if not -len(self) <= k < len(self):
+            raise IndexError(k)
+        return Window(float(self.lo[k]), float(self.hi[k]), float(self.outside[k]))
+
+
 def box_gaps(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """Distances from one box to each row of ``boxes`` (shape (n, 4)); 0 where they meet."""
     dx = np.maximum(np.maximum(box[0] - boxes[:, 2], boxes[:, 0] - box[2]), 0.0)
@@ -81,7 +105,7 @@ def window(a: Motion, b: Motion, margin: float) -> Window:
     return windows(a, [b], np.array([margin]))[0]
 
 
-def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Window]:
+def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> Windows:
     """:func:`window` of ``a`` with each of ``others`` (margins: one per pair, > 0).
 
     One coarse grid serves every pair: its step is the smallest
@@ -89,7 +113,7 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     sampled all at once.
     """
     n = len(others)
-    out = [Window(math.inf, -math.inf, math.inf)] * n
+    out = Windows(np.full(n, math.inf), np.full(n, -math.inf), np.full(n, math.inf))
     if n == 0:
         return out
     radius = a.radius + np.array([b.radius for b in others])
@@ -97,9 +121,10 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     lipschitz = a.v_bound + np.array([b.v_bound for b in others])
     times = _common_times(a, others)
     gap = box_gaps(a.path.box, np.array([b.path.box for b in others]).reshape(-1, 4))
-    for k in np.flatnonzero((times[:, 0] <= times[:, 1]) & (gap >= reach)):
-        out[k] = Window(math.inf, -math.inf, float(gap[k] - radius[k]))
-    live = np.flatnonzero((times[:, 0] <= times[:, 1]) & (gap < reach))
+    together = times[:, 0] <= times[:, 1]
+    apart = together & (gap >= reach)
+    out.outside[apart] = gap[apart] - radius[apart]
+    live = np.flatnonzero(together & (gap < reach))
     if live.size == 0:
         return out
     t0, t1 = times[live, 0].min(), times[live, 1].max()
@@ -125,13 +150,10 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> list[Wi
     last = near.shape[1] - 1 - np.argmax(near[:, ::-1], axis=1)
     j = np.arange(near.shape[1])
     beside = relevant & ~(any_near[:, None] & (j >= first[:, None]) & (j <= last[:, None]))
-    outside = np.where(beside, bound, np.inf).min(axis=1) - radius[live]
-    for i, k in enumerate(live):
-        if any_near[i]:
-            out[k] = Window(max(float(t[first[i]]), lo[i]), min(float(t[last[i] + 1]), hi[i]),
-                            float(outside[i]))
-        else:
-            out[k] = Window(math.inf, -math.inf, float(outside[i]))
+    out.outside[live] = np.where(beside, bound, np.inf).min(axis=1) - radius[live]
+    near_pairs = live[any_near]
+    out.lo[near_pairs] = np.maximum(t[first[any_near]], lo[any_near])
+    out.hi[near_pairs] = np.minimum(t[last[any_near] + 1], hi[any_near])
     return out
 
 

@@ -490,12 +490,11 @@ def _encounters(motion: Motion, others: list[Motion], step: float,
     lipschitz = np.array([motion.v_bound + other.v_bound for other in others])
     radii = np.array([motion.radius + other.radius for other in others])
     margins = np.maximum(radii, 4 * lipschitz * step)
+    wins = broad.windows(motion, others, margins)
     # Lower bounds of the clearance of the pairs not known exactly.
-    bounds = np.full(len(others), np.inf)
-    for k, win in enumerate(broad.windows(motion, others, margins)):
-        if win.empty:
-            bounds[k] = win.outside
-            continue
+    bounds = wins.outside.copy()
+    for k in np.flatnonzero(~wins.empty):
+        win = wins[k]
         hit = encounter(motion, others[k], step, (win.lo, win.hi))
         if not hit.proven:
             hit = encounter(motion, others[k], step)

@@ -16,12 +16,20 @@ Objects whose planning cannot depend on each other (:func:`_independent`: their 
 so far apart that neither can forbid a cell of the other's STG, whatever its motion) are
 planned side by side (:class:`_Window`): in priority order, each starts as soon as every
 higher priority it depends on is planned, at most :data:`MAX_GROUP` at once. Their profile
-stages and checks (numpy, scipy and Clarabel, which leaves the GIL while it solves; no
-Taichi) run on threads as soon as they are asked for, beside each other and beside the
-planning thread's grids, and their Eikonal fronts are solved together
+stages and checks (numpy, scipy and Clarabel; no Taichi) run on threads as soon as they are
+asked for, beside each other and beside the planning thread's grids (what overlaps is
+what leaves the GIL: Clarabel's solves, not its set-ups, and the work inside Taichi's
+parallel kernels, whose launches keep the GIL), and their Eikonal fronts are solved together
 (:func:`tigrid.planning.eikonal.solve_many`) once nothing else can go on, so that the
 parallel relaxation has work for every thread. Their plans are the ones planning them one
 after the other gives.
+
+Since only that much overlaps within one process, ``processes`` > 1 plans a fleet in
+worker processes instead (:func:`_parts`, :func:`_plan_parts`): the objects are cut into
+groups that no dependence links, dealt whole to the parts, and each part is planned as
+above in its own process (one Taichi thread), against every uncontrolled object; the
+clearance to the other parts' higher priorities is taken afterwards, as to a mate. The
+plans are the same.
 """
 
 from __future__ import annotations
@@ -29,10 +37,19 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import multiprocessing
+import os
 import time
 from collections import defaultdict, deque
 from collections.abc import Callable, Generator, Mapping
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,6 +87,8 @@ from tigrid.tolerances import NOMINAL_TIME, SAME_POINT
 # fewer, fuller batches), the 64- and 128-robot ones within the noise, peak memory of the
 # 64-robot plan 712 MB against 699 MB.
 MAX_GROUP = 32
+# How long a plan waits for its worker processes to start (_Workers), seconds.
+_WORKER_START_S = 60.0
 # The planner's timings, in pipeline order (the plan file's ``timings`` keep it).
 STAGES = ("warmup_s", "stg_s", "solve_s", "trace_s", "profile_s", "verify_s", "total_s")
 # Retry schedule: (ds divisor, slow-down cells, preview divisor). The first attempt is the
@@ -133,7 +152,8 @@ class Planned:
         What the plan file holds.
     legs : mapping of str to tuple of Leg
         Per controllable object, the legs of its accepted attempt, one per subtask; empty
-        for an object kept at its nominal speed (unchanged or infeasible).
+        for an object kept at its nominal speed (unchanged or infeasible). No entries at
+        all when :func:`plan` was asked not to keep them.
     """
 
     plan: Plan
@@ -166,11 +186,11 @@ class _Work:
 
     :func:`_plan_together` runs the work of robots planned side by side on threads, beside
     each other and beside the planning thread: it is numpy, scipy and Clarabel (which
-    leaves the GIL while it factors and solves), never Taichi, whose kernels run on the
-    thread that plans. ``short`` work (a check: numpy under the GIL) runs on the planning
-    thread when no other work is running, and so does any work of a planner planning
-    alone: a thread would add its hand-off and the GIL's switching, with nothing to
-    overlap it with.
+    leaves the GIL while it solves, though not while it sets a problem up), never Taichi,
+    whose kernels run on the thread that plans (and keep the GIL while they run).
+    ``short`` work (a check: numpy under the GIL) runs on the planning thread when no
+    other work is running, and so does any work of a planner planning alone: a thread
+    would add its hand-off and the GIL's switching, with nothing to overlap it with.
     """
 
     run: Callable[[], Any]
@@ -184,7 +204,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
          objective: str | Objective | None = None, regions: str | Regions | None = None,
          ds: float | None = None, horizon: float | None = None,
          profile: str | ProfileKind | None = None, max_cells: float | None = None,
-         broad_phase: bool = True) -> Planned:
+         broad_phase: bool = True, processes: int = 1, keep_legs: bool = True) -> Planned:
     """Plan every controllable object of ``scenario``, in priority order.
 
     Parameters
@@ -198,6 +218,14 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     broad_phase : bool
         Skip the pairs and times that cannot conflict (:mod:`tigrid.check.broad`) in the
         STGs and the checks; False is the brute-force reference, with the same plan.
+    processes : int
+        Plan in this many worker processes (each with one Taichi thread; see
+        :func:`_parts`) when the controllable objects fall into groups that cannot depend
+        on each other (with the broad phase only); 1 (or a single group): in this
+        process. The plan is the same either way.
+    keep_legs : bool
+        Return each object's legs (STGs and fronts, for the report); False returns none,
+        which saves sending them back from the worker processes.
 
     Returns
     -------
@@ -222,10 +250,16 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     reach.warm_up()
     stg_warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
-    window = _Window(scenario, settings, timings, broad_phase)
-    threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
-    _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
-    planned, legs = window.finish()
+    parts = _parts(scenario, settings, processes) if broad_phase and processes > 1 else []
+    if len(parts) > 1:
+        planned, legs = _plan_parts(scenario, settings, parts, timings, keep_legs)
+    else:
+        window = _Window(scenario, settings, timings, broad_phase)
+        threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
+        _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
+        planned, legs = window.finish()
+    if not keep_legs:
+        legs = {}
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
     timings["total_s"] = time.perf_counter() - clock - timings["warmup_s"]
     result = Plan(scenario.name, __version__, settings, objects,
@@ -320,6 +354,141 @@ def _independent(scenario: Scenario, settings: Settings, obj: ObjectSpec,
     apart = polyline_distances(path.vertices, [route.vertices for route in routes]) > reach
     nominal = [_motion_of(scenario, other, None) for other in others]
     return apart & ~relevant_many(obj, nominal)
+
+
+def _parts(scenario: Scenario, settings: Settings, processes: int) -> list[list[str]]:
+    """The controllable objects cut into at most ``processes`` parts, no object of which
+    depends on an object of another part (:func:`_independent`): the groups of objects
+    linked by dependence, whole, each to the part with the fewest objects so far (largest
+    group first). Names in priority order; parts without objects are left out."""
+    order = scenario.controllable()
+    group = list(range(len(order)))  # union-find over the dependence links
+
+    def root(k: int) -> int:
+        while group[k] != k:
+            group[k] = group[group[k]]
+            k = group[k]
+        return k
+
+    for k in range(1, len(order)):
+        for j in np.flatnonzero(~_independent(scenario, settings, order[k], list(order[:k]))):
+            group[root(int(j))] = root(k)
+    members: dict[int, list[int]] = defaultdict(list)
+    for k in range(len(order)):
+        members[root(k)].append(k)
+    parts: list[list[int]] = [[] for _ in range(processes)]
+    for ks in sorted(members.values(), key=len, reverse=True):
+        min(parts, key=len).extend(ks)
+    return [[order[k].name for k in sorted(ks)] for ks in parts if ks]
+
+
+class _Workers:
+    """The worker processes that plan parts (:func:`_plan_parts`): started (spawned, so
+    that no Taichi thread is forked) on the first plan that needs them and kept for the
+    process's later plans, like Taichi's own start."""
+
+    pool: ProcessPoolExecutor | None = None
+    key: tuple[int, str] | None = None
+
+    @classmethod
+    def get(cls, processes: int, timings: dict[str, float]) -> ProcessPoolExecutor:
+        """The pool of ``processes`` workers, each started and with Taichi initialised
+        (the start counted in ``warmup_s``)."""
+        key = (processes, runtime.settings()["arch"])
+        if cls.pool is not None and cls.key == key:
+            return cls.pool
+        if cls.pool is not None:
+            cls.pool.shutdown()
+        clock = time.perf_counter()
+        cls.pool = ProcessPoolExecutor(processes,
+                                       mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_start_worker, initargs=(key[1],))
+        cls.key = key
+        # Every worker starts now (its initializer: Taichi and the kernels), not inside
+        # the plan: rounds of short calls, one per worker, until each worker has answered
+        # one (a bounded wait; a worker still starting then only delays the plan).
+        seen: set[int] = set()
+        while len(seen) < processes and time.perf_counter() - clock < _WORKER_START_S:
+            seen |= set(cls.pool.map(_worker_ready, range(processes)))
+        timings["warmup_s"] += time.perf_counter() - clock
+        return cls.pool
+
+    @classmethod
+    def discard(cls) -> None:
+        """Forget the pool (its workers are gone or going)."""
+        if cls.pool is not None:
+            cls.pool.shutdown(wait=False, cancel_futures=True)
+        cls.pool, cls.key = None, None
+
+
+def _start_worker(arch: str) -> None:
+    """A worker process's start: one Taichi thread (the parts run side by side), the
+    kernels compiled or loaded from Taichi's offline cache."""
+    runtime.configure(arch=arch, threads=1)
+    runtime.ensure_init()
+    trace_warm_up()
+    reach.warm_up()
+    stg_warm_up()
+
+
+def _worker_ready(_: int) -> int:
+    time.sleep(0.05)  # long enough for a second call to go to another worker
+    return os.getpid()
+
+
+def _plan_part(scenario: Scenario, keep_legs: bool
+               ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]], dict[str, float]]:
+    """In a worker: plan ``scenario`` (one part's objects and the uncontrolled ones):
+    its controllable objects' plans, their legs (none unless ``keep_legs``: sending a
+    fleet's grids back costs about as much as planning them) and the timings."""
+    result = plan(scenario, keep_legs=keep_legs)
+    objects = {o.name: o for o in result.plan.objects if o.controllable}
+    return objects, dict(result.legs), dict(result.plan.timings)
+
+
+def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
+                timings: dict[str, float], keep_legs: bool
+                ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]]]:
+    """Plan each part in its own worker process (:func:`_parts`: no object depends on
+    another part's), each with every uncontrolled object and the settings in use; then
+    take each object's clearance to the higher priorities of other parts (as to a mate,
+    :func:`_with_mates`).
+
+    The stage timings are the parts' sums; their compilation (``warmup_s``, the largest
+    part's: they run at once) joins this plan's.
+    """
+    pool = _Workers.get(len(parts), timings)
+    jobs = [pool.submit(_plan_part, dataclasses.replace(
+        scenario, planning=settings,
+        objects=tuple(o for o in scenario.objects if not o.controllable or o.name in names)),
+        keep_legs) for names in parts]
+    planned: dict[str, ObjectPlan] = {}
+    legs: dict[str, tuple[Leg, ...]] = {}
+    part_of: dict[str, int] = {}
+    compiled = 0.0
+    for k, job in enumerate(jobs):
+        try:
+            objects, part_legs, part_timings = job.result()
+        except BrokenProcessPool as exc:
+            _Workers.discard()  # the next plan starts new ones
+            raise PlanningError(f"a planning worker process stopped ({exc}); the plan of "
+                                f"its part is lost") from None
+        planned |= objects
+        legs |= part_legs
+        part_of |= dict.fromkeys(objects, k)
+        for stage in STAGES:
+            if stage not in ("warmup_s", "total_s"):
+                timings[stage] += part_timings[stage]
+        compiled = max(compiled, part_timings["warmup_s"])
+    timings["warmup_s"] += compiled
+    order = scenario.controllable()
+    motions = {obj.name: _motion_of(scenario, obj, planned[obj.name]) for obj in order}
+    for k, obj in enumerate(order):
+        mates = [motions[o.name] for o in order[:k] if part_of[o.name] != part_of[obj.name]]
+        if mates:
+            planned[obj.name] = _with_mates(obj, planned[obj.name], motions[obj.name], mates,
+                                            settings, timings, True)
+    return planned, legs
 
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,

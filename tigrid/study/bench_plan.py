@@ -15,6 +15,11 @@ interacting pairs (``pairs``) are every robot with every object it must avoid, a
 brute-force planner processes them; ``near_pairs`` are those whose nominal motions the
 broad phase keeps (:func:`tigrid.check.broad.window` with margin R_i + R_j), the pairs
 with real work. The exponent is the least-squares slope of log(total) against log(N).
+``cpu_s`` is the process's CPU time (every thread's, :func:`time.process_time`) over the
+plan and its verification, and ``cpu_per_wall`` its ratio to ``total_s``: how much of the
+cores planning used (at most the thread count; a compilation in a timed plan, shown in
+``warmup_s``, adds its CPU time too). With ``processes`` > 1 the planner's worker
+processes are not counted: ``cpu_s`` is then this process's share.
 
 Benchmarks are scripts: nothing here asserts on timing.
 """
@@ -43,7 +48,7 @@ STAGE_COLUMNS = tuple(s for s in STAGES if s not in ("warmup_s", "total_s"))
 COLUMNS = ("robots", "obstacles", "density", "seeds", "pairs", "near_pairs", "planned",
            "unchanged", "infeasible",
            *STAGE_COLUMNS, "warmup_s", "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
-           "ms_per_pair", "spread_s", "repeats")
+           "ms_per_pair", "spread_s", "cpu_s", "cpu_per_wall", "processes", "repeats")
 
 
 def fleet_scenario(robots: int, density: str, seed: int = SEED,
@@ -69,24 +74,29 @@ def near_pairs(scenario: Scenario) -> int:
 
 def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int = SEED,
                progress: Callable[[str], None] | None = None,
-               profile: str | None = None, seeds: int = 1) -> pd.DataFrame:
+               profile: str | None = None, seeds: int = 1, processes: int = 1) -> pd.DataFrame:
     """One row per fleet size (columns :data:`COLUMNS`); times in seconds, per seed the
     median over ``repeats``, summed over the ``seeds`` fleets of each size.
 
     ``profile``: the planner's profile kind ("optimal", "paper"; None: the default).
+    ``processes``: the planner's worker processes (:func:`tigrid.planning.planner.plan`;
+    the warm-up plan starts them).
     """
-    plan(fleet_scenario(min(robots), density, seed), profile=profile)  # warm-up: JIT, caches
+    # Warm-up: JIT, caches, the worker processes.
+    plan(fleet_scenario(min(robots), density, seed), profile=profile, processes=processes,
+         keep_legs=False)
     rows = []
     for n in robots:
-        per_seed = [_fleet_row(fleet_scenario(n, density, s), repeats, profile, progress,
-                               f"{density} fleet, {n} robots, seed {s}")
+        per_seed = [_fleet_row(fleet_scenario(n, density, s), repeats, profile, processes,
+                               progress, f"{density} fleet, {n} robots, seed {s}")
                     for s in range(seed, seed + seeds)]
         row = {"robots": n, "obstacles": per_seed[0]["obstacles"], "density": density,
-               "seeds": seeds, "repeats": repeats}
+               "seeds": seeds, "processes": processes, "repeats": repeats}
         for key in ("pairs", "near_pairs", "planned", "unchanged", "infeasible",
                     *STAGE_COLUMNS, "warmup_s", "plan_s", "verify_plan_s", "total_s",
-                    "spread_s"):
+                    "spread_s", "cpu_s"):
             row[key] = sum(r[key] for r in per_seed)
+        row["cpu_per_wall"] = row["cpu_s"] / row["total_s"]
         row["ms_per_robot"] = 1e3 * row["total_s"] / (n * seeds)
         row["ms_per_pair"] = (1e3 * row["total_s"] / row["pairs"] if row["pairs"]
                               else float("nan"))
@@ -94,25 +104,26 @@ def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int 
     return pd.DataFrame(rows, columns=list(COLUMNS))
 
 
-def _fleet_row(scenario: Scenario, repeats: int, profile: str | None,
+def _fleet_row(scenario: Scenario, repeats: int, profile: str | None, processes: int,
                progress: Callable[[str], None] | None, label: str) -> dict:
     """One fleet planned and verified ``repeats`` times: its counts and median times."""
     runs = []
     for k in range(repeats):
         if progress:
             progress(f"{label}, run {k + 1}/{repeats}")
-        clock = time.perf_counter()
-        result = plan(scenario, profile=profile).plan
+        clock, cpu = time.perf_counter(), time.process_time()
+        result = plan(scenario, profile=profile, processes=processes, keep_legs=False).plan
         # Compiling a solver variant met first here is warm-up, not planning.
         planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
         clock = time.perf_counter()
         violations = verify_plan(scenario, result)
         verify_s = time.perf_counter() - clock
+        cpu_s = time.process_time() - cpu
         if violations:
             raise RuntimeError(f"bench plan: the plan of the {label} fails "
                                f"verification: {violations[0]}")
-        runs.append((result, planned_s, verify_s))
-    totals = [p + v for _, p, v in runs]
+        runs.append((result, planned_s, verify_s, cpu_s))
+    totals = [p + v for _, p, v, _ in runs]
     statuses = [o.status for o in runs[0][0].objects]
     row = {"obstacles": len(scenario.uncontrolled()),
            "pairs": sum(len(scenario.avoided_by(robot)) for robot in scenario.controllable()),
@@ -121,11 +132,12 @@ def _fleet_row(scenario: Scenario, repeats: int, profile: str | None,
            "unchanged": statuses.count(Status.UNCHANGED),
            "infeasible": statuses.count(Status.INFEASIBLE)}
     for stage in STAGE_COLUMNS:
-        row[stage] = statistics.median(r.timings[stage] for r, _, _ in runs)
-    return row | {"warmup_s": statistics.median(r.timings["warmup_s"] for r, _, _ in runs),
-                  "plan_s": statistics.median(p for _, p, _ in runs),
-                  "verify_plan_s": statistics.median(v for _, _, v in runs),
-                  "total_s": statistics.median(totals), "spread_s": max(totals) - min(totals)}
+        row[stage] = statistics.median(r.timings[stage] for r, *_ in runs)
+    return row | {"warmup_s": statistics.median(r.timings["warmup_s"] for r, *_ in runs),
+                  "plan_s": statistics.median(p for _, p, _, _ in runs),
+                  "verify_plan_s": statistics.median(v for _, _, v, _ in runs),
+                  "total_s": statistics.median(totals), "spread_s": max(totals) - min(totals),
+                  "cpu_s": statistics.median(c for *_, c in runs)}
 
 
 def exponent(table: pd.DataFrame) -> float:
