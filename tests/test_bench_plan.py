@@ -26,7 +26,12 @@ def test_near_pairs_are_a_subset_and_lanes_never_meet():
     assert near <= 6 * 12
 
 
-def test_bench_plan_writes_one_row_per_size(tmp_path, capsys):
+def test_bench_plan_writes_one_row_per_size(tmp_path, capsys, monkeypatch):
+    from tigrid.planning import planner
+
+    parts, real = [], planner._plan_parts
+    monkeypatch.setattr(planner, "_plan_parts", lambda scenario, settings, cut, *args: (
+        parts.append(cut), real(scenario, settings, cut, *args))[1])
     out = tmp_path / "fleet.csv"
     assert main(["bench", "plan", "--robots", "2,3", "--density", "sparse", "--processes",
                  "2", "--csv", str(out)]) == 0
@@ -37,6 +42,7 @@ def test_bench_plan_writes_one_row_per_size(tmp_path, capsys):
     assert list(table.columns) == list(COLUMNS)
     assert list(table["robots"]) == [2, 3] and list(table["obstacles"]) == [4, 6]
     assert (table["processes"] == 2).all()
+    assert parts and all(len(cut) == 2 for cut in parts)  # the fleets went to the workers
     assert (table["planned"] + table["unchanged"] + table["infeasible"] == table["robots"]).all()
     assert (table["total_s"] == table["plan_s"] + table["verify_plan_s"]).all()
     # The process's CPU time over the same plans and checks, and its ratio to the wall.

@@ -205,7 +205,12 @@ def test_export_of_a_bad_plan_file_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_plan_with_worker_processes_writes_the_same_plan(tmp_path):
+def test_plan_with_worker_processes_writes_the_same_plan(tmp_path, monkeypatch):
+    from tigrid.planning import planner
+
+    parts, real = [], planner._plan_parts
+    monkeypatch.setattr(planner, "_plan_parts", lambda scenario, settings, cut, *args: (
+        parts.append(cut), real(scenario, settings, cut, *args))[1])
     fleet = tmp_path / "fleet.toml"
     assert main(["generate", "fleet", "--robots", "4", "--obstacles", "6", "--density",
                  "dense", "-o", str(fleet)]) == 0
@@ -213,3 +218,4 @@ def test_plan_with_worker_processes_writes_the_same_plan(tmp_path):
     assert main(["plan", str(fleet), "-o", str(one)]) == 0
     assert main(["plan", str(fleet), "--processes", "2", "-o", str(two)]) == 0
     assert untimed(json.loads(two.read_text())) == untimed(json.loads(one.read_text()))
+    assert len(parts) == 1 and len(parts[0]) == 2

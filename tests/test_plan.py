@@ -475,7 +475,30 @@ def test_a_robot_starts_as_soon_as_the_robots_it_depends_on_are_planned(monkeypa
     assert window.mates[robots[4]] == [robots[3]]
 
 
-def test_robots_planned_in_worker_processes_get_the_plans_of_one_process():
+def _spy_parts(monkeypatch) -> list:
+    """Record every call of the planner's _plan_parts (the part names), calling through."""
+    from tigrid.planning import planner
+
+    calls, real = [], planner._plan_parts
+
+    def spy(scenario, settings, parts, *args):
+        calls.append(parts)
+        return real(scenario, settings, parts, *args)
+
+    monkeypatch.setattr(planner, "_plan_parts", spy)
+    return calls
+
+
+def _same_legs(here: dict, apart: dict) -> bool:
+    return list(here) == list(apart) and all(
+        np.array_equal(a.T, b.T) and np.array_equal(a.speed_path, b.speed_path)
+        and np.array_equal(a.stg.forbidden, b.stg.forbidden)
+        and np.array_equal(a.stg.owner, b.stg.owner)
+        and a.stg.obstacle_names == b.stg.obstacle_names
+        for name in here for a, b in zip(here[name], apart[name], strict=True))
+
+
+def test_robots_planned_in_worker_processes_get_the_plans_of_one_process(monkeypatch):
     # Lanes 10 apart: the six robots fall into six groups, cut into two parts of three,
     # each planned in a worker process; the plans (min clearances to the other part's
     # robots included) and the legs are those of planning in this process.
@@ -484,21 +507,57 @@ def test_robots_planned_in_worker_processes_get_the_plans_of_one_process():
 
     scenario = parse_scenario(fleet(1, robots=6, obstacles=12, density="dense"))
     here = plan(scenario)
+    calls = _spy_parts(monkeypatch)
+    planner._Workers.discard()  # started afresh by this plan
     apart = plan(scenario, processes=2)
-    assert planner._Workers.key[0] == 2
+    assert calls == [[["robot1", "robot3", "robot5"], ["robot2", "robot4", "robot6"]]]
     assert untimed(apart.plan.to_dict()) == untimed(here.plan.to_dict())
     assert {o.status for o in here.plan.objects if o.controllable} >= {Status.PLANNED}
-    assert here.legs.keys() == apart.legs.keys()
-    for name, legs in here.legs.items():
-        assert all(np.array_equal(a.T, b.T) and np.array_equal(a.speed_path, b.speed_path)
-                   and np.array_equal(a.stg.forbidden, b.stg.forbidden)
-                   for a, b in zip(legs, apart.legs[name], strict=True))
+    assert _same_legs(here.legs, apart.legs)
     assert plan(scenario, processes=2, keep_legs=False).legs == {}
     # No obstacle: every clearance is the one to the next lane, in the other part.
     empty = parse_scenario(fleet(1, robots=4, obstacles=0, density="dense"))
     clearances = [o.min_clearance for o in plan(empty, processes=2).plan.objects]
     assert clearances == [o.min_clearance for o in plan(empty).plan.objects]
     assert clearances[1:] == [6.0] * 3
+    assert len(calls) == 3
+
+
+def test_a_part_plans_with_every_higher_priority_in_its_grids(monkeypatch):
+    # The default cell follows the smallest radius among what an object avoids, the other
+    # part's robots included: robot1's small radius sets robot2's grid, and the plans
+    # must be those of one process (a part planned without the other part's robots got
+    # a coarser grid and another arrival).
+    from tigrid.study.families import fleet
+
+    data = fleet(1, robots=4, obstacles=6, density="dense")
+    data["object"][0]["radius"] = 0.5
+    scenario = parse_scenario(data)
+    here = plan(scenario)
+    calls = _spy_parts(monkeypatch)
+    apart = plan(scenario, processes=2)
+    assert calls == [[["robot1", "robot3"], ["robot2", "robot4"]]]
+    assert untimed(apart.plan.to_dict()) == untimed(here.plan.to_dict())
+    assert _same_legs(here.legs, apart.legs)
+
+
+def test_a_worker_that_stops_is_replaced(monkeypatch):
+    import os
+    import signal
+
+    from tigrid.errors import WorkerError
+    from tigrid.planning import planner
+    from tigrid.study.families import fleet
+
+    scenario = parse_scenario(fleet(1, robots=4, obstacles=4, density="dense"))
+    here = untimed(plan(scenario).plan.to_dict())
+    assert untimed(plan(scenario, processes=2).plan.to_dict()) == here
+    os.kill(planner._Workers.pool.submit(os.getpid).result(), signal.SIGKILL)
+    try:  # the pool may find out at once (new workers) or only while planning
+        assert untimed(plan(scenario, processes=2).plan.to_dict()) == here
+    except WorkerError as exc:
+        assert "worker process stopped" in str(exc)
+    assert untimed(plan(scenario, processes=2).plan.to_dict()) == here
 
 
 def test_parts_keep_robots_that_depend_on_each_other_together(monkeypatch, scenarios_dir):
@@ -522,9 +581,10 @@ def test_parts_keep_robots_that_depend_on_each_other_together(monkeypatch, scena
     crowded = load_scenario(scenarios_dir / "crowded.toml")
     monkeypatch.undo()
     assert len(planner._parts(crowded, crowded.planning, 2)) == 1
-    monkeypatch.setattr(planner, "_plan_parts", lambda *args: pytest.fail("no parts"))
+    calls = _spy_parts(monkeypatch)
     assert untimed(plan(crowded, processes=2).plan.to_dict()) == untimed(
         plan(crowded).plan.to_dict())
+    assert calls == []
 
 
 def test_profile_work_of_robots_planned_together_runs_beside_each_other(monkeypatch):

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from tigrid._version import __version__
 from tigrid.check.conflicts import Conflict, nominal_conflicts
-from tigrid.errors import PlanFileError, ScenarioError
+from tigrid.errors import PlanFileError, ScenarioError, WorkerError
 from tigrid.files import check_output_dir, check_writable, write_atomic
 from tigrid.model.geometry import desired_arrival, path_of
 from tigrid.model.scenario import Objective, Regions, Scenario, Solver, load_scenario
@@ -51,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
         message = " ".join(str(exc).split())  # always one line
         print(f"tigrid: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except WorkerError as exc:
+        print(f"tigrid: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""Exceptions for bad input: every one becomes a one-line message and exit 2 in the CLI."""
+"""Exceptions: bad input (one line and exit 2 in the CLI), and a worker that stopped."""
 
 from typing import Any
 
@@ -15,6 +15,11 @@ class PlanningError(ValueError):
     """A valid scenario that a planning choice cannot handle (e.g. ``regions = "paper"`` on
     a curved path). Raised by the numeric layers, which know no file; the caller that
     knows the file, the object and the key turns it into a :class:`ScenarioError`."""
+
+
+class WorkerError(RuntimeError):
+    """A worker process stopped before it answered (killed, out of memory): not the
+    input's fault; the CLI says so in one line and exits 1."""
 
 
 def describe(value: Any) -> str:

@@ -188,7 +188,8 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
         Verify the shown plan in continuous time.
     details : bool
         Everything a report draws besides: whole-path STGs, nominal conflicts, closest
-        approaches and solver agreement on every leg; without it the run keeps no legs.
+        approaches and solver agreement on every leg; without it a fresh plan keeps no
+        legs (a plan file's fresh reference still does).
     processes : int
         Plan in this many worker processes where the objects allow it (see
         :func:`tigrid.planning.planner.plan`).

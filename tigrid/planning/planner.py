@@ -27,9 +27,9 @@ after the other gives.
 Since only that much overlaps within one process, ``processes`` > 1 plans a fleet in
 worker processes instead (:func:`_parts`, :func:`_plan_parts`): the objects are cut into
 groups that no dependence links, dealt whole to the parts, and each part is planned as
-above in its own process (one Taichi thread), against every uncontrolled object; the
-clearance to the other parts' higher priorities is taken afterwards, as to a mate. The
-plans are the same.
+above in its own process (one Taichi thread), the other parts' objects standing in as
+mates (:class:`_Window`'s ``only``) whose clearance is taken afterwards. The plans are
+the same.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ import numpy as np
 from tigrid import runtime
 from tigrid._version import __version__
 from tigrid.check.verify import check_object, encounters, object_motion
-from tigrid.errors import PlanningError, ScenarioError
+from tigrid.errors import PlanningError, ScenarioError, WorkerError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
 from tigrid.model.plan import LegGrid, ObjectPlan, Plan, Samples, Status
 from tigrid.model.scenario import (
@@ -252,7 +252,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     timings["warmup_s"] = time.perf_counter() - clock
     parts = _parts(scenario, settings, processes) if broad_phase and processes > 1 else []
     if len(parts) > 1:
-        planned, legs = _plan_parts(scenario, settings, parts, timings, keep_legs)
+        planned, legs = _plan_parts(scenario, settings, parts, processes, timings, keep_legs)
     else:
         window = _Window(scenario, settings, timings, broad_phase)
         threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
@@ -277,13 +277,19 @@ class _Window:
     its nominal motion, which changes nothing of the object's STG, and the clearance to its
     plan is measured once both are planned (:func:`_with_mates`). Which higher priorities
     are mates depends on the threads' timing; the plans do not.
+
+    ``only``: plan just these objects (a part, :func:`_plan_part`); the other controllable
+    objects, which none of these depends on, stand in at their nominal motion as mates
+    that this window never plans: their clearances are the caller's to measure.
     """
 
     def __init__(self, scenario: Scenario, settings: Settings, timings: dict[str, float],
-                 broad_phase: bool):
+                 broad_phase: bool, only: frozenset[str] | None = None):
         self.scenario, self.settings, self.timings = scenario, settings, timings
         self.broad_phase = broad_phase
-        self.order = scenario.controllable()
+        self.order = tuple(o for o in scenario.controllable() if only is None or o.name in only)
+        self.elsewhere = frozenset(o.name for o in scenario.controllable()
+                                   if only is not None and o.name not in only)
         # Each object's motion is built once: nominal until it is planned, then its plan's.
         self.motions = {o.name: _motion_of(scenario, o, None) for o in scenario.objects}
         self.results: dict[str, tuple[ObjectPlan, tuple[Leg, ...]]] = {}
@@ -305,7 +311,7 @@ class _Window:
                 self.scenario, obj, [self.motions[o.name] for o in avoided], self.settings,
                 self.timings, self.broad_phase,
                 checked=[k for k, o in enumerate(avoided)
-                         if o.name not in self.mates[obj.name]]))
+                         if o.name not in self.mates[obj.name] and o.name not in self.elsewhere]))
             self.planning.append(obj)
             self.started += 1
         return planners
@@ -388,37 +394,40 @@ class _Workers:
     process's later plans, like Taichi's own start."""
 
     pool: ProcessPoolExecutor | None = None
-    key: tuple[int, str] | None = None
+    size = 0
 
     @classmethod
     def get(cls, processes: int, timings: dict[str, float]) -> ProcessPoolExecutor:
         """The pool of ``processes`` workers, each started and with Taichi initialised
         (the start counted in ``warmup_s``)."""
-        key = (processes, runtime.settings()["arch"])
-        if cls.pool is not None and cls.key == key:
+        if cls.pool is not None and cls.size == processes:
             return cls.pool
-        if cls.pool is not None:
-            cls.pool.shutdown()
         clock = time.perf_counter()
+        cls.discard()
         cls.pool = ProcessPoolExecutor(processes,
                                        mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_start_worker, initargs=(key[1],))
-        cls.key = key
+                                       initializer=_start_worker,
+                                       initargs=(runtime.settings()["arch"],))
+        cls.size = processes
         # Every worker starts now (its initializer: Taichi and the kernels), not inside
         # the plan: rounds of short calls, one per worker, until each worker has answered
         # one (a bounded wait; a worker still starting then only delays the plan).
         seen: set[int] = set()
-        while len(seen) < processes and time.perf_counter() - clock < _WORKER_START_S:
-            seen |= set(cls.pool.map(_worker_ready, range(processes)))
+        try:
+            while len(seen) < processes and time.perf_counter() - clock < _WORKER_START_S:
+                seen |= set(cls.pool.map(_worker_ready, range(processes)))
+        except BrokenProcessPool as exc:
+            cls.discard()
+            raise WorkerError(f"the planning worker processes did not start: {exc}") from None
         timings["warmup_s"] += time.perf_counter() - clock
         return cls.pool
 
     @classmethod
     def discard(cls) -> None:
-        """Forget the pool (its workers are gone or going)."""
+        """Stop and forget the pool (its workers may be gone already)."""
         if cls.pool is not None:
             cls.pool.shutdown(wait=False, cancel_futures=True)
-        cls.pool, cls.key = None, None
+        cls.pool, cls.size = None, 0
 
 
 def _start_worker(arch: str) -> None:
@@ -436,45 +445,58 @@ def _worker_ready(_: int) -> int:
     return os.getpid()
 
 
-def _plan_part(scenario: Scenario, keep_legs: bool
+def _plan_part(scenario: Scenario, settings: Settings, names: frozenset[str], keep_legs: bool
                ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]], dict[str, float]]:
-    """In a worker: plan ``scenario`` (one part's objects and the uncontrolled ones):
-    its controllable objects' plans, their legs (none unless ``keep_legs``: sending a
+    """In a worker: plan the objects ``names`` of ``scenario`` (a part) as :func:`plan`
+    would, every other controllable object standing in at its nominal motion as a mate
+    (:class:`_Window`); their plans, their legs (none unless ``keep_legs``: sending a
     fleet's grids back costs about as much as planning them) and the timings."""
-    result = plan(scenario, keep_legs=keep_legs)
-    objects = {o.name: o for o in result.plan.objects if o.controllable}
-    return objects, dict(result.legs), dict(result.plan.timings)
+    timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
+    window = _Window(scenario, settings, timings, True, only=names)
+    _plan_together(window.admit(), settings, timings, threads=1, done=window.done)
+    planned, legs = window.finish()
+    return planned, legs if keep_legs else {}, dict(timings)
 
 
 def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
-                timings: dict[str, float], keep_legs: bool
+                processes: int, timings: dict[str, float], keep_legs: bool
                 ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]]]:
-    """Plan each part in its own worker process (:func:`_parts`: no object depends on
-    another part's), each with every uncontrolled object and the settings in use; then
-    take each object's clearance to the higher priorities of other parts (as to a mate,
-    :func:`_with_mates`).
+    """Plan each part in a worker process (:func:`_parts`: no object depends on another
+    part's; :func:`_plan_part`), then take each object's clearance to the higher
+    priorities of the other parts (as to a mate, :func:`_with_mates`).
 
     The stage timings are the parts' sums; their compilation (``warmup_s``, the largest
-    part's: they run at once) joins this plan's.
+    part's: they run at once) joins this plan's. A worker that stops raises
+    :class:`WorkerError` and the next plan starts new workers.
     """
-    pool = _Workers.get(len(parts), timings)
-    jobs = [pool.submit(_plan_part, dataclasses.replace(
-        scenario, planning=settings,
-        objects=tuple(o for o in scenario.objects if not o.controllable or o.name in names)),
-        keep_legs) for names in parts]
+    jobs: list[Future] = []
+    try:
+        for attempt in range(2):  # a pool broken since the last plan is started afresh
+            pool = _Workers.get(processes, timings)
+            try:
+                jobs = [pool.submit(_plan_part, scenario, settings, frozenset(names), keep_legs)
+                        for names in parts]
+                break
+            except BrokenProcessPool:
+                _Workers.discard()
+                if attempt:
+                    raise
+        results = [job.result() for job in jobs]
+    except BrokenProcessPool as exc:
+        _Workers.discard()
+        raise WorkerError(f"a planning worker process stopped ({exc}); plan again to start "
+                          f"new ones") from None
+    except BaseException:
+        for job in jobs:
+            job.cancel()
+        raise
     planned: dict[str, ObjectPlan] = {}
-    legs: dict[str, tuple[Leg, ...]] = {}
+    part_legs: dict[str, tuple[Leg, ...]] = {}
     part_of: dict[str, int] = {}
     compiled = 0.0
-    for k, job in enumerate(jobs):
-        try:
-            objects, part_legs, part_timings = job.result()
-        except BrokenProcessPool as exc:
-            _Workers.discard()  # the next plan starts new ones
-            raise PlanningError(f"a planning worker process stopped ({exc}); the plan of "
-                                f"its part is lost") from None
+    for k, (objects, legs, part_timings) in enumerate(results):
         planned |= objects
-        legs |= part_legs
+        part_legs |= legs
         part_of |= dict.fromkeys(objects, k)
         for stage in STAGES:
             if stage not in ("warmup_s", "total_s"):
@@ -488,7 +510,7 @@ def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
         if mates:
             planned[obj.name] = _with_mates(obj, planned[obj.name], motions[obj.name], mates,
                                             settings, timings, True)
-    return planned, legs
+    return planned, {obj.name: part_legs[obj.name] for obj in order if obj.name in part_legs}
 
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
