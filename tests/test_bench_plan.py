@@ -6,6 +6,7 @@ import math
 
 import pandas as pd
 import pytest
+from parts_spy import spy_parts
 
 from tigrid.cli import main
 from tigrid.study.bench_plan import COLUMNS, exponent, fleet_scenario, near_pairs
@@ -27,11 +28,7 @@ def test_near_pairs_are_a_subset_and_lanes_never_meet():
 
 
 def test_bench_plan_writes_one_row_per_size(tmp_path, capsys, monkeypatch):
-    from tigrid.planning import planner
-
-    parts, real = [], planner._plan_parts
-    monkeypatch.setattr(planner, "_plan_parts", lambda scenario, settings, cut, *args: (
-        parts.append(cut), real(scenario, settings, cut, *args))[1])
+    parts = spy_parts(monkeypatch)
     out = tmp_path / "fleet.csv"
     assert main(["bench", "plan", "--robots", "2,3", "--density", "sparse", "--processes",
                  "2", "--csv", str(out)]) == 0

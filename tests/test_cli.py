@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from parts_spy import spy_parts
 from untimed import untimed
 
 from tigrid.cli import main
@@ -206,11 +207,7 @@ def test_export_of_a_bad_plan_file_writes_nothing(tmp_path, capsys):
 
 
 def test_plan_with_worker_processes_writes_the_same_plan(tmp_path, monkeypatch):
-    from tigrid.planning import planner
-
-    parts, real = [], planner._plan_parts
-    monkeypatch.setattr(planner, "_plan_parts", lambda scenario, settings, cut, *args: (
-        parts.append(cut), real(scenario, settings, cut, *args))[1])
+    parts = spy_parts(monkeypatch)
     fleet = tmp_path / "fleet.toml"
     assert main(["generate", "fleet", "--robots", "4", "--obstacles", "6", "--density",
                  "dense", "-o", str(fleet)]) == 0

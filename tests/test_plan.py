@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from parts_spy import spy_parts
 from untimed import untimed
 
 from tigrid.check.verify import encounter, object_motion, verify_plan
@@ -475,20 +476,6 @@ def test_a_robot_starts_as_soon_as_the_robots_it_depends_on_are_planned(monkeypa
     assert window.mates[robots[4]] == [robots[3]]
 
 
-def _spy_parts(monkeypatch) -> list:
-    """Record every call of the planner's _plan_parts (the part names), calling through."""
-    from tigrid.planning import planner
-
-    calls, real = [], planner._plan_parts
-
-    def spy(scenario, settings, parts, *args):
-        calls.append(parts)
-        return real(scenario, settings, parts, *args)
-
-    monkeypatch.setattr(planner, "_plan_parts", spy)
-    return calls
-
-
 def _same_legs(here: dict, apart: dict) -> bool:
     return list(here) == list(apart) and all(
         np.array_equal(a.T, b.T) and np.array_equal(a.speed_path, b.speed_path)
@@ -507,7 +494,7 @@ def test_robots_planned_in_worker_processes_get_the_plans_of_one_process(monkeyp
 
     scenario = parse_scenario(fleet(1, robots=6, obstacles=12, density="dense"))
     here = plan(scenario)
-    calls = _spy_parts(monkeypatch)
+    calls = spy_parts(monkeypatch)
     planner._Workers.discard()  # started afresh by this plan
     apart = plan(scenario, processes=2)
     assert calls == [[["robot1", "robot3", "robot5"], ["robot2", "robot4", "robot6"]]]
@@ -534,7 +521,7 @@ def test_a_part_plans_with_every_higher_priority_in_its_grids(monkeypatch):
     data["object"][0]["radius"] = 0.5
     scenario = parse_scenario(data)
     here = plan(scenario)
-    calls = _spy_parts(monkeypatch)
+    calls = spy_parts(monkeypatch)
     apart = plan(scenario, processes=2)
     assert calls == [[["robot1", "robot3"], ["robot2", "robot4"]]]
     assert untimed(apart.plan.to_dict()) == untimed(here.plan.to_dict())
@@ -581,7 +568,7 @@ def test_parts_keep_robots_that_depend_on_each_other_together(monkeypatch, scena
     crowded = load_scenario(scenarios_dir / "crowded.toml")
     monkeypatch.undo()
     assert len(planner._parts(crowded, crowded.planning, 2)) == 1
-    calls = _spy_parts(monkeypatch)
+    calls = spy_parts(monkeypatch)
     assert untimed(plan(crowded, processes=2).plan.to_dict()) == untimed(
         plan(crowded).plan.to_dict())
     assert calls == []
