@@ -47,13 +47,11 @@ def main(argv: list[str] | None = None) -> int:
         # The reader (e.g. `| head`) went away: nothing is wrong with the input.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
-    except (ScenarioError, PlanFileError, OSError) as exc:
+    except (ScenarioError, PlanFileError, OSError, WorkerError) as exc:
         message = " ".join(str(exc).split())  # always one line
         print(f"tigrid: error: {message}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except WorkerError as exc:
-        print(f"tigrid: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 1
+        # A worker that stopped is not the input's fault.
+        return 1 if isinstance(exc, WorkerError) else EXIT_BAD_INPUT
 
 
 def build_parser() -> argparse.ArgumentParser:

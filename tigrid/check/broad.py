@@ -71,8 +71,6 @@ class Windows:
         return self.lo.size
 
     def __getitem__(self, k: int) -> Window:
-        if not -len(self) <= k < len(self):
-            raise IndexError(k)
         return Window(float(self.lo[k]), float(self.hi[k]), float(self.outside[k]))
 
 

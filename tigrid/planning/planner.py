@@ -245,19 +245,13 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     _check_sizes(scenario, settings)
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     clock = time.perf_counter()
-    runtime.ensure_init()
-    trace_warm_up()
-    reach.warm_up()
-    stg_warm_up()
+    _warm_up()
     timings["warmup_s"] = time.perf_counter() - clock
     parts = _parts(scenario, settings, processes) if broad_phase and processes > 1 else []
     if len(parts) > 1:
         planned, legs = _plan_parts(scenario, settings, parts, processes, timings, keep_legs)
     else:
-        window = _Window(scenario, settings, timings, broad_phase)
-        threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
-        _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
-        planned, legs = window.finish()
+        planned, legs = _plan_window(scenario, settings, timings, broad_phase)
     if not keep_legs:
         legs = {}
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
@@ -266,6 +260,25 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
                   {key: round(value, 6) for key, value in timings.items()}, runtime.settings(),
                   scenario.units)
     return Planned(result, legs)
+
+
+def _warm_up() -> None:
+    """Taichi's start and the planning kernels' compilation (or offline-cache load)."""
+    runtime.ensure_init()
+    trace_warm_up()
+    reach.warm_up()
+    stg_warm_up()
+
+
+def _plan_window(scenario: Scenario, settings: Settings, timings: dict[str, float],
+                 broad_phase: bool, only: frozenset[str] | None = None
+                 ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]]]:
+    """The plans and legs of the controllable objects (``only`` these: see
+    :class:`_Window`), planned in this process, side by side on Taichi's threads."""
+    window = _Window(scenario, settings, timings, broad_phase, only)
+    threads = runtime.settings()["threads"] if broad_phase and len(window.order) > 1 else 1
+    _plan_together(window.admit(), settings, timings, threads=threads, done=window.done)
+    return window.finish()
 
 
 class _Window:
@@ -434,10 +447,7 @@ def _start_worker(arch: str) -> None:
     """A worker process's start: one Taichi thread (the parts run side by side), the
     kernels compiled or loaded from Taichi's offline cache."""
     runtime.configure(arch=arch, threads=1)
-    runtime.ensure_init()
-    trace_warm_up()
-    reach.warm_up()
-    stg_warm_up()
+    _warm_up()
 
 
 def _worker_ready(_: int) -> int:
@@ -452,9 +462,7 @@ def _plan_part(scenario: Scenario, settings: Settings, names: frozenset[str], ke
     (:class:`_Window`); their plans, their legs (none unless ``keep_legs``: sending a
     fleet's grids back costs about as much as planning them) and the timings."""
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
-    window = _Window(scenario, settings, timings, True, only=names)
-    _plan_together(window.admit(), settings, timings, threads=1, done=window.done)
-    planned, legs = window.finish()
+    planned, legs = _plan_window(scenario, settings, timings, True, names)
     return planned, legs if keep_legs else {}, dict(timings)
 
 
