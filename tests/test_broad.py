@@ -240,9 +240,27 @@ def test_tracks_of_many_motions_are_each_ones_position(many, t0, span):
     # The coarse grid's positions: straight constant-speed motions all at once, the
     # others one by one; each row bit for bit what the motion's own position gives.
     t = np.linspace(t0, t0 + span, 97)
-    x, y = broad._tracks(many, t)
+    x, y = broad._tracks(broad.Crowd(many), t)
     alone = np.array([m.position(t) for m in many])
     assert np.array_equal(x, alone[..., 0]) and np.array_equal(y, alone[..., 1])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=_SLOW_OK)
+@given(motions("me"), st.lists(motions("other"), min_size=2, max_size=8), st.data())
+def test_a_part_of_a_crowd_is_the_crowd_of_its_motions(me, others, data):
+    # A check takes its others out of one crowd gathered for many checks: windows and
+    # checks against that part are those against the list of its motions.
+    index = data.draw(st.lists(st.integers(0, len(others) - 1), min_size=1, unique=True))
+    part = broad.Crowd(others).take(index)
+    listed = [others[k] for k in index]
+    assert list(part) == listed
+    margins = np.full(len(index), 0.5)
+    got, want = broad.windows(me, part, margins), broad.windows(me, listed, margins)
+    for key in ("lo", "hi", "outside"):
+        assert np.array_equal(getattr(got, key), getattr(want, key))
+    spec, samples = _spec(me), _samples(me)
+    assert check_object(spec, samples, me, part, STEP) == \
+        check_object(spec, samples, me, listed, STEP)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=_SLOW_OK)

@@ -501,6 +501,8 @@ def test_robots_planned_in_worker_processes_get_the_plans_of_one_process(monkeyp
     assert untimed(apart.plan.to_dict()) == untimed(here.plan.to_dict())
     assert {o.status for o in here.plan.objects if o.controllable} >= {Status.PLANNED}
     assert _same_legs(here.legs, apart.legs)
+    # The workers' CPU time comes back with the plan (none was spent in workers here).
+    assert apart.worker_cpu_s > 0 and here.worker_cpu_s == 0
     assert plan(scenario, processes=2, keep_legs=False).legs == {}
     # No obstacle: every clearance is the one to the next lane, in the other part.
     empty = parse_scenario(fleet(1, robots=4, obstacles=0, density="dense"))

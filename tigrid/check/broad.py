@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tigrid.model.geometry import Motion, is_straight_nominal, straight_tracks
+from tigrid.model.geometry import Motion, is_straight_nominal, line_tracks, straight_lines
 from tigrid.model.scenario import AfterGoal
 from tigrid.tolerances import BOX_RTOL, SLOPE
 
@@ -74,6 +74,65 @@ class Windows:
         return Window(float(self.lo[k]), float(self.hi[k]), float(self.outside[k]))
 
 
+class Crowd(Sequence[Motion]):
+    """Motions, and what the broad phase reads of each of them, as arrays.
+
+    :func:`windows` reads every other motion's radius, speed bound, box, times and line
+    one attribute at a time. A check that tests many motions against the same others (a
+    plan's verification, a planner's checks) builds their crowd once and passes it, or
+    the part it needs (:meth:`take`), wherever a list of motions goes.
+    """
+
+    _ARRAYS = ("radius", "v_bound", "jump", "box", "t_start", "t_end", "leaves", "straight",
+               "p0", "direction", "speed", "length")
+
+    def __init__(self, motions: Sequence[Motion]):
+        self.motions = tuple(motions)
+        n = len(self.motions)
+        self.radius = np.array([m.radius for m in self.motions], dtype=float)
+        self.v_bound = np.array([m.v_bound for m in self.motions], dtype=float)
+        self.jump = np.array([m.jump for m in self.motions], dtype=float)
+        self.box = np.array([m.path.box for m in self.motions], dtype=float).reshape(n, 4)
+        self.t_start = np.array([m.t_start for m in self.motions], dtype=float)
+        self.t_end = np.array([m.t_end for m in self.motions], dtype=float)
+        # When each leaves the scene ("vanish" at its arrival; "stay": never).
+        self.leaves = np.where([m.after_goal is AfterGoal.VANISH for m in self.motions],
+                               self.t_end, np.inf)
+        self.straight = np.array([is_straight_nominal(m) for m in self.motions], dtype=bool)
+        # The straight constant-speed motions' lines (geometry.straight_lines), nan elsewhere.
+        self.p0, self.direction = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+        self.speed, self.length = np.full(n, np.nan), np.full(n, np.nan)
+        rows = np.flatnonzero(self.straight)
+        if rows.size:
+            p0, direction, _, speed, length = straight_lines([self.motions[k] for k in rows])
+            self.p0[rows], self.direction[rows] = p0, direction
+            self.speed[rows], self.length[rows] = speed, length
+
+    @classmethod
+    def of(cls, motions: Sequence[Motion]) -> Crowd:
+        """``motions`` as a crowd (itself if it is one)."""
+        return motions if isinstance(motions, Crowd) else cls(motions)
+
+    def take(self, index: Sequence[int] | np.ndarray) -> Crowd:
+        """The crowd of the motions at ``index``, in that order."""
+        index = np.asarray(index, dtype=np.intp)
+        part = object.__new__(Crowd)
+        part.motions = tuple(self.motions[k] for k in index.tolist())
+        for name in self._ARRAYS:
+            setattr(part, name, getattr(self, name)[index])
+        return part
+
+    def lines(self) -> tuple[np.ndarray, ...]:
+        """:func:`tigrid.model.geometry.straight_lines` of every motion (all straight)."""
+        return self.p0, self.direction, self.t_start, self.speed, self.length
+
+    def __len__(self) -> int:
+        return len(self.motions)
+
+    def __getitem__(self, k):
+        return self.motions[k]
+
+
 def box_gaps(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """Distances from one box to each row of ``boxes`` (shape (n, 4)); 0 where they meet."""
     dx = np.maximum(np.maximum(box[0] - boxes[:, 2], boxes[:, 0] - box[2]), 0.0)
@@ -104,21 +163,23 @@ def window(a: Motion, b: Motion, margin: float) -> Window:
 
 
 def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> Windows:
-    """:func:`window` of ``a`` with each of ``others`` (margins: one per pair, > 0).
+    """:func:`window` of ``a`` with each of ``others`` (margins: one per pair, > 0;
+    ``others`` may be a :class:`Crowd`).
 
     One coarse grid serves every pair: its step is the smallest
     ``(R_a + R_j + margin_j) / (V_a + V_j)``, and straight constant-speed motions are
     sampled all at once.
     """
-    n = len(others)
+    crowd = Crowd.of(others)
+    n = len(crowd)
     out = Windows(np.full(n, math.inf), np.full(n, -math.inf), np.full(n, math.inf))
     if n == 0:
         return out
-    radius = a.radius + np.array([b.radius for b in others])
+    radius = a.radius + crowd.radius
     reach = radius + np.asarray(margins, dtype=float)
-    lipschitz = a.v_bound + np.array([b.v_bound for b in others])
-    times = _common_times(a, others)
-    gap = box_gaps(a.path.box, np.array([b.path.box for b in others]).reshape(-1, 4))
+    lipschitz = a.v_bound + crowd.v_bound
+    times = _common_times(a, crowd)
+    gap = box_gaps(a.path.box, crowd.box)
     together = times[:, 0] <= times[:, 1]
     apart = together & (gap >= reach)
     out.outside[apart] = gap[apart] - radius[apart]
@@ -133,11 +194,12 @@ def windows(a: Motion, others: Sequence[Motion], margins: np.ndarray) -> Windows
     t = np.linspace(t0, t1, max(count, 2))
     step = t[1] - t[0]
     p_a = a.position(t)
-    x_b, y_b = _tracks([others[k] for k in live], t)
+    near_crowd = crowd.take(live)
+    x_b, y_b = _tracks(near_crowd, t)
     d = np.hypot(x_b - p_a[:, 0], y_b - p_a[:, 1])
     # A motion whose samples jump (by rounding, or a bad plan file) can hide its jumps
     # between two grid times.
-    jumps = a.jump + np.array([others[k].jump for k in live])
+    jumps = a.jump + near_crowd.jump
     bound = np.maximum(0.5 * (d[:, :-1] + d[:, 1:] - lipschitz[live, None] * step)
                        - jumps[:, None], gap[live, None])
     lo, hi = times[live, 0], times[live, 1]
@@ -201,27 +263,25 @@ def straight_box_times(motions: Sequence[Motion], boxes: np.ndarray
     return np.where(never, np.inf, t_lo), np.where(never, -np.inf, t_hi)
 
 
-def _common_times(a: Motion, others: Sequence[Motion]) -> np.ndarray:
+def _common_times(a: Motion, others: Crowd) -> np.ndarray:
     """:func:`common_time` of ``a`` with each of ``others``, shape (n, 2)."""
-    start = np.array([b.t_start for b in others])
-    end = np.array([b.t_end for b in others])
-    leaves = np.where([b.after_goal is AfterGoal.VANISH for b in others], end, np.inf)
     a_leaves = a.t_end if a.after_goal is AfterGoal.VANISH else np.inf
-    hi = np.minimum(np.minimum(leaves, a_leaves), np.maximum(end, a.t_end))
-    return np.column_stack([np.maximum(start, a.t_start), hi])
+    hi = np.minimum(np.minimum(others.leaves, a_leaves), np.maximum(others.t_end, a.t_end))
+    return np.column_stack([np.maximum(others.t_start, a.t_start), hi])
 
 
-def _tracks(motions: Sequence[Motion], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``x`` and ``y`` of every motion at times ``t``, each of shape (len(motions), t.size).
+def _tracks(crowd: Crowd, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` and ``y`` of every motion of ``crowd`` at times ``t``, each of shape
+    (len(crowd), t.size).
 
     Constant speed along one straight line is evaluated for all such motions at once.
     """
-    straight = [k for k, m in enumerate(motions) if is_straight_nominal(m)]
-    if len(straight) == len(motions):
-        return straight_tracks(list(motions), t)
-    x, y = np.empty((len(motions), t.size)), np.empty((len(motions), t.size))
-    if straight:
-        x[straight], y[straight] = straight_tracks([motions[k] for k in straight], t)
-    for k in sorted(set(range(len(motions))) - set(straight)):
-        x[k], y[k] = motions[k].position(t).T
+    if crowd.straight.all():
+        return line_tracks(crowd.lines(), t)
+    x, y = np.empty((len(crowd), t.size)), np.empty((len(crowd), t.size))
+    straight = np.flatnonzero(crowd.straight)
+    if straight.size:
+        x[straight], y[straight] = line_tracks(crowd.take(straight).lines(), t)
+    for k in np.flatnonzero(~crowd.straight):
+        x[k], y[k] = crowd[k].position(t).T
     return x, y

@@ -22,6 +22,7 @@ collision.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -348,9 +349,12 @@ def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
         motions[spec.name] = nominal_motion(spec, after_goal)
         if entry is not None:
             found += _obstacle_entry(spec, entry, motions[spec.name])
+    # Every object's attributes for the broad phase, gathered once for all the checks.
+    crowd = broad.Crowd([motions[spec.name] for spec in scenario.objects])
+    position = {spec.name: k for k, spec in enumerate(scenario.objects)}
     for spec in scenario.controllable():
         entry = entries[spec.name]
-        others = [motions[other.name] for other in scenario.avoided_by(spec)]
+        others = crowd.take([position[other.name] for other in scenario.avoided_by(spec)])
         found += _status(spec, entry)
         found += check_object(spec, entry.samples, motions[spec.name], others, step,
                               infeasible=entry.status is Status.INFEASIBLE)[0]
@@ -426,14 +430,15 @@ def _obstacle_entry(spec: ObjectSpec, entry: ObjectPlan, motion: Motion) -> list
 
 
 def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
-                 others: list[Motion], step: float, *, infeasible: bool = False,
+                 others: Sequence[Motion], step: float, *, infeasible: bool = False,
                  broad_phase: bool = True,
                  first_collision: bool = False) -> tuple[list[Violation], float]:
     """One controllable object's violations (samples, then collisions) and min clearance.
 
-    ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid;
-    ``step`` the scenario's ``sample_dt``. ``infeasible``: the samples are the nominal
-    motion of an object the plan calls infeasible (collisions say so).
+    ``motion`` is the object's motion from ``samples``; ``others`` what it must avoid (a
+    list, or a :class:`tigrid.check.broad.Crowd` when many objects are checked against
+    the same ones); ``step`` the scenario's ``sample_dt``. ``infeasible``: the samples
+    are the nominal motion of an object the plan calls infeasible (collisions say so).
     ``broad_phase=False`` checks every pair over its whole overlap (the reference the
     broad phase is tested against; both give the same violations and clearance).
     ``first_collision``: stop at the first pair that is not safe (see
@@ -453,7 +458,7 @@ def check_object(obj: ObjectSpec, samples: Samples, motion: Motion,
     return found, float(clearance)
 
 
-def encounters(motion: Motion, others: list[Motion], step: float, *,
+def encounters(motion: Motion, others: Sequence[Motion], step: float, *,
                broad_phase: bool = True, first_collision: bool = False,
                floor: float = np.inf) -> tuple[list[Encounter], float]:
     """:func:`encounter` of ``motion`` with each of ``others`` (an exact clearance only
@@ -474,7 +479,7 @@ def encounters(motion: Motion, others: list[Motion], step: float, *,
     return hits, float(min([floor, *(hit.clearance for hit in hits)]))
 
 
-def _encounters(motion: Motion, others: list[Motion], step: float,
+def _encounters(motion: Motion, others: Sequence[Motion], step: float,
                 first_collision: bool = False,
                 floor: float = np.inf) -> tuple[list[Encounter], float]:
     """:func:`encounter` with every other motion, through the broad phase.
@@ -486,9 +491,10 @@ def _encounters(motion: Motion, others: list[Motion], step: float,
     smallest of ``floor`` and the clearances found are checked over their whole overlap,
     so the minimum (with ``floor``) is exact as well.
     """
+    others = broad.Crowd.of(others)
     hits: list[Encounter | None] = [None] * len(others)
-    lipschitz = np.array([motion.v_bound + other.v_bound for other in others])
-    radii = np.array([motion.radius + other.radius for other in others])
+    lipschitz = motion.v_bound + others.v_bound
+    radii = motion.radius + others.radius
     margins = np.maximum(radii, 4 * lipschitz * step)
     wins = broad.windows(motion, others, margins)
     # Lower bounds of the clearance of the pairs not known exactly.

@@ -287,7 +287,7 @@ def straight_positions(motions: list[NominalMotion], t: np.ndarray,
     """Positions of :func:`is_straight_nominal` motions, shape ``(n, 2)``: sample ``k`` is
     motion ``which[k]`` at time ``t[k]``, each the value its own :meth:`Motion.position`
     gives, bit for bit."""
-    p0, direction, t_start, speed, length = (column[which] for column in _lines(motions))
+    p0, direction, t_start, speed, length = (column[which] for column in straight_lines(motions))
     s = np.clip((t - t_start) * speed, 0.0, length)  # NominalMotion.s
     return p0 + s[:, None] * direction  # (Route.position's clip to [0, L] keeps s as it is)
 
@@ -297,15 +297,21 @@ def straight_tracks(motions: list[NominalMotion], t: np.ndarray
     """``x`` and ``y`` of :func:`is_straight_nominal` motions at every one of the times
     ``t``, each of shape ``(len(motions), t.size)``: row ``k`` is what motion ``k``'s own
     :meth:`Motion.position` gives, bit for bit."""
-    p0, direction, t_start, speed, length = _lines(motions)
+    return line_tracks(straight_lines(motions), t)
+
+
+def line_tracks(lines: tuple[np.ndarray, ...], t: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`straight_tracks` of the motions whose :func:`straight_lines` are ``lines``."""
+    p0, direction, t_start, speed, length = lines
     s = np.clip((t[None, :] - t_start[:, None]) * speed[:, None], 0.0,
                 length[:, None])  # NominalMotion.s
     return p0[:, :1] + s * direction[:, :1], p0[:, 1:] + s * direction[:, 1:]
 
 
-def _lines(motions: list[NominalMotion]) -> tuple[np.ndarray, ...]:
-    """Per straight constant-speed motion: start point and unit direction (shape (n, 2)),
-    start time, speed and path length (shape (n,))."""
+def straight_lines(motions: list[NominalMotion]) -> tuple[np.ndarray, ...]:
+    """Per :func:`is_straight_nominal` motion: start point and unit direction (shape
+    (n, 2)), start time, speed and path length (shape (n,))."""
     return (np.array([m.path._p0[0] for m in motions]).reshape(-1, 2),
             np.array([m.path._dir[0] for m in motions]).reshape(-1, 2),
             np.array([m.t_start for m in motions], dtype=float),

@@ -57,6 +57,7 @@ import numpy as np
 
 from tigrid import runtime
 from tigrid._version import __version__
+from tigrid.check.broad import Crowd
 from tigrid.check.verify import check_object, encounters, object_motion
 from tigrid.errors import PlanningError, ScenarioError, WorkerError
 from tigrid.model.geometry import Motion, Route, desired_arrival, path_of
@@ -154,10 +155,14 @@ class Planned:
         Per controllable object, the legs of its accepted attempt, one per subtask; empty
         for an object kept at its nominal speed (unchanged or infeasible). No entries at
         all when :func:`plan` was asked not to keep them.
+    worker_cpu_s : float
+        The CPU seconds the worker processes spent on this plan (``processes``; 0 when
+        it was planned in this process): what this process's own CPU time leaves out.
     """
 
     plan: Plan
     legs: Mapping[str, tuple[Leg, ...]]
+    worker_cpu_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -249,9 +254,11 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     timings["warmup_s"] = time.perf_counter() - clock
     parts = _parts(scenario, settings, processes) if broad_phase and processes > 1 else []
     if len(parts) > 1:
-        planned, legs = _plan_parts(scenario, settings, parts, processes, timings, keep_legs)
+        planned, legs, worker_cpu_s = _plan_parts(scenario, settings, parts, processes,
+                                                  timings, keep_legs)
     else:
         planned, legs = _plan_window(scenario, settings, timings, broad_phase)
+        worker_cpu_s = 0.0
     if not keep_legs:
         legs = {}
     objects = [planned.get(obj.name) or _uncontrolled(scenario, obj) for obj in scenario.objects]
@@ -259,7 +266,7 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
     result = Plan(scenario.name, __version__, settings, objects,
                   {key: round(value, 6) for key, value in timings.items()}, runtime.settings(),
                   scenario.units)
-    return Planned(result, legs)
+    return Planned(result, legs, worker_cpu_s)
 
 
 def _warm_up() -> None:
@@ -456,22 +463,27 @@ def _worker_ready(_: int) -> int:
 
 
 def _plan_part(scenario: Scenario, settings: Settings, names: frozenset[str], keep_legs: bool
-               ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]], dict[str, float]]:
+               ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]], dict[str, float],
+                          float]:
     """In a worker: plan the objects ``names`` of ``scenario`` (a part) as :func:`plan`
     would, every other controllable object standing in at its nominal motion as a mate
     (:class:`_Window`); their plans, their legs (none unless ``keep_legs``: sending a
-    fleet's grids back costs about as much as planning them) and the timings."""
+    fleet's grids back costs about as much as planning them), the timings and the CPU
+    seconds the worker spent."""
+    cpu = time.process_time()
     timings: dict[str, float] = defaultdict(float, dict.fromkeys(STAGES, 0.0))
     planned, legs = _plan_window(scenario, settings, timings, True, names)
-    return planned, legs if keep_legs else {}, dict(timings)
+    return planned, legs if keep_legs else {}, dict(timings), time.process_time() - cpu
 
 
 def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
                 processes: int, timings: dict[str, float], keep_legs: bool
-                ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]]]:
+                ) -> tuple[dict[str, ObjectPlan], dict[str, tuple[Leg, ...]], float]:
     """Plan each part in a worker process (:func:`_parts`: no object depends on another
     part's; :func:`_plan_part`), then take each object's clearance to the higher
-    priorities of the other parts (as to a mate, :func:`_with_mates`).
+    priorities of the other parts (as to a mate, :func:`_with_mates`). The entries of
+    every object, the uncontrolled ones too (sampled here while the workers plan), the
+    legs, and the CPU seconds the workers spent.
 
     The stage timings are the parts' sums; their compilation (``warmup_s``, the largest
     part's: they run at once) joins this plan's. A worker that stops raises
@@ -489,6 +501,8 @@ def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
                 _Workers.discard()
                 if attempt:
                     raise
+        planned = {obj.name: _uncontrolled(scenario, obj) for obj in scenario.objects
+                   if not obj.controllable}
         results = [job.result() for job in jobs]
     except BrokenProcessPool as exc:
         _Workers.discard()
@@ -498,11 +512,10 @@ def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
         for job in jobs:
             job.cancel()
         raise
-    planned: dict[str, ObjectPlan] = {}
     part_legs: dict[str, tuple[Leg, ...]] = {}
     part_of: dict[str, int] = {}
     compiled = 0.0
-    for k, (objects, legs, part_timings) in enumerate(results):
+    for k, (objects, legs, part_timings, _) in enumerate(results):
         planned |= objects
         part_legs |= legs
         part_of |= dict.fromkeys(objects, k)
@@ -518,7 +531,8 @@ def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
         if mates:
             planned[obj.name] = _with_mates(obj, planned[obj.name], motions[obj.name], mates,
                                             settings, timings, True)
-    return planned, {obj.name: part_legs[obj.name] for obj in order if obj.name in part_legs}
+    return (planned, {obj.name: part_legs[obj.name] for obj in order if obj.name in part_legs},
+            sum(cpu for *_, cpu in results))
 
 
 def _plan_together(planners: list[_ObjectPlanner], settings: Settings,
@@ -684,8 +698,8 @@ class _ObjectPlanner:
                  checked: list[int] | None = None):
         self.scenario, self.obj, self.obstacles = scenario, obj, obstacles
         # What the checks measure: all obstacles, or those already planned (the others
-        # are measured by the caller once they are).
-        self.checked = obstacles if checked is None else [obstacles[k] for k in checked]
+        # are measured by the caller once they are); gathered once for every check.
+        self.checked = Crowd(obstacles if checked is None else [obstacles[k] for k in checked])
         self.settings, self.timings = settings, timings
         self.broad_phase = broad_phase
         self.path: Route = path_of(obj)

@@ -15,11 +15,11 @@ interacting pairs (``pairs``) are every robot with every object it must avoid, a
 brute-force planner processes them; ``near_pairs`` are those whose nominal motions the
 broad phase keeps (:func:`tigrid.check.broad.window` with margin R_i + R_j), the pairs
 with real work. The exponent is the least-squares slope of log(total) against log(N).
-``cpu_s`` is the process's CPU time (every thread's, :func:`time.process_time`) over the
-plan and its verification, and ``cpu_per_wall`` its ratio to ``total_s``: how much of the
-cores planning used (at most the thread count; a compilation in a timed plan, shown in
-``warmup_s``, adds its CPU time too). With ``processes`` > 1 the planner's worker
-processes are not counted: ``cpu_s`` is then this process's share.
+``cpu_s`` is the CPU time (every thread's, :func:`time.process_time`) over the plan and
+its verification, of this process and, with ``processes`` > 1, of the planner's worker
+processes (:attr:`tigrid.planning.planner.Planned.worker_cpu_s`), and ``cpu_per_wall``
+its ratio to ``total_s``: how much of the cores planning used (at most the thread or
+process count; a compilation in a timed plan, shown in ``warmup_s``, adds its CPU time).
 
 Benchmarks are scripts: nothing here asserts on timing.
 """
@@ -112,13 +112,14 @@ def _fleet_row(scenario: Scenario, repeats: int, profile: str | None, processes:
         if progress:
             progress(f"{label}, run {k + 1}/{repeats}")
         clock, cpu = time.perf_counter(), time.process_time()
-        result = plan(scenario, profile=profile, processes=processes, keep_legs=False).plan
+        planned = plan(scenario, profile=profile, processes=processes, keep_legs=False)
+        result = planned.plan
         # Compiling a solver variant met first here is warm-up, not planning.
         planned_s = time.perf_counter() - clock - result.timings["warmup_s"]
         clock = time.perf_counter()
         violations = verify_plan(scenario, result)
         verify_s = time.perf_counter() - clock
-        cpu_s = time.process_time() - cpu
+        cpu_s = time.process_time() - cpu + planned.worker_cpu_s
         if violations:
             raise RuntimeError(f"bench plan: the plan of the {label} fails "
                                f"verification: {violations[0]}")
