@@ -250,10 +250,16 @@ def test_tracks_of_many_motions_are_each_ones_position(many, t0, span):
 def test_a_part_of_a_crowd_is_the_crowd_of_its_motions(me, others, data):
     # A check takes its others out of one crowd gathered for many checks: windows and
     # checks against that part are those against the list of its motions.
-    index = data.draw(st.lists(st.integers(0, len(others) - 1), min_size=1, unique=True))
+    index = data.draw(st.lists(st.integers(0, len(others) - 1), max_size=10))
     part = broad.Crowd(others).take(index)
     listed = [others[k] for k in index]
     assert list(part) == listed
+    again = data.draw(st.lists(st.integers(0, max(len(index) - 1, 0)), max_size=6)
+                      if index else st.just([]))
+    assert list(part.take(again)) == [listed[k] for k in again]
+    if index:  # a mask is not a list of positions
+        with pytest.raises(TypeError):
+            part.take(np.ones(len(index), dtype=bool))
     margins = np.full(len(index), 0.5)
     got, want = broad.windows(me, part, margins), broad.windows(me, listed, margins)
     for key in ("lo", "hi", "outside"):

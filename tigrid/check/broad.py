@@ -20,7 +20,7 @@ least :attr:`Window.outside`. Work on a pair with a window is done inside the wi
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,10 +77,11 @@ class Windows:
 class Crowd(Sequence[Motion]):
     """Motions, and what the broad phase reads of each of them, as arrays.
 
-    :func:`windows` reads every other motion's radius, speed bound, box, times and line
-    one attribute at a time. A check that tests many motions against the same others (a
-    plan's verification, a planner's checks) builds their crowd once and passes it, or
-    the part it needs (:meth:`take`), wherever a list of motions goes.
+    :func:`windows` reads the other motions' radii, speed bounds, boxes, times and lines
+    as arrays; gathering them from a list costs a loop over the motions per attribute. A
+    check that tests many motions against the same others (a plan's verification, a
+    planner's checks) builds their crowd once and passes it, or the part it needs
+    (:meth:`take`), wherever a list of motions goes. Nothing changes a crowd once built.
     """
 
     _ARRAYS = ("radius", "v_bound", "jump", "box", "t_start", "t_end", "leaves", "straight",
@@ -114,23 +115,35 @@ class Crowd(Sequence[Motion]):
         return motions if isinstance(motions, Crowd) else cls(motions)
 
     def take(self, index: Sequence[int] | np.ndarray) -> Crowd:
-        """The crowd of the motions at ``index``, in that order."""
-        index = np.asarray(index, dtype=np.intp)
-        part = object.__new__(Crowd)
+        """The crowd of the motions at the integer positions ``index``, in that order."""
+        index = np.asarray(index)
+        if index.size and index.dtype.kind not in "iu":
+            raise TypeError(f"Crowd.take needs integer positions, got {index.dtype}")
+        index = index.astype(np.intp, copy=False)
+        part = object.__new__(type(self))
         part.motions = tuple(self.motions[k] for k in index.tolist())
         for name in self._ARRAYS:
             setattr(part, name, getattr(self, name)[index])
         return part
 
     def lines(self) -> tuple[np.ndarray, ...]:
-        """:func:`tigrid.model.geometry.straight_lines` of every motion (all straight)."""
+        """:func:`tigrid.model.geometry.straight_lines` of the motions, every one of which
+        must be straight (:func:`is_straight_nominal`)."""
+        assert self.straight.all(), "lines() of a crowd with a motion that is not straight"
         return self.p0, self.direction, self.t_start, self.speed, self.length
 
     def __len__(self) -> int:
         return len(self.motions)
 
-    def __getitem__(self, k):
+    def __getitem__(self, k: int) -> Motion:
+        """The ``k``-th motion."""
         return self.motions[k]
+
+    def __iter__(self) -> Iterator[Motion]:
+        return iter(self.motions)
+
+    def __repr__(self) -> str:
+        return f"Crowd({len(self)} motions)"
 
 
 def box_gaps(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:

@@ -277,8 +277,8 @@ def speed_bound(v: np.ndarray, a: np.ndarray, j: np.ndarray, h: np.ndarray) -> f
 
 
 def is_straight_nominal(motion: Motion) -> bool:
-    """Constant speed along one straight line (what :func:`straight_positions` and
-    :func:`straight_tracks` take)."""
+    """Constant speed along one straight line (what :func:`straight_lines` and
+    :func:`straight_positions` take)."""
     return isinstance(motion, NominalMotion) and motion.path._single_line
 
 
@@ -287,22 +287,18 @@ def straight_positions(motions: list[NominalMotion], t: np.ndarray,
     """Positions of :func:`is_straight_nominal` motions, shape ``(n, 2)``: sample ``k`` is
     motion ``which[k]`` at time ``t[k]``, each the value its own :meth:`Motion.position`
     gives, bit for bit."""
-    p0, direction, t_start, speed, length = (column[which] for column in straight_lines(motions))
+    p0, direction, t_start, speed, length = (column[which]
+                                             for column in straight_lines(motions))
     s = np.clip((t - t_start) * speed, 0.0, length)  # NominalMotion.s
     return p0 + s[:, None] * direction  # (Route.position's clip to [0, L] keeps s as it is)
 
 
-def straight_tracks(motions: list[NominalMotion], t: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """``x`` and ``y`` of :func:`is_straight_nominal` motions at every one of the times
-    ``t``, each of shape ``(len(motions), t.size)``: row ``k`` is what motion ``k``'s own
-    :meth:`Motion.position` gives, bit for bit."""
-    return line_tracks(straight_lines(motions), t)
-
-
 def line_tracks(lines: tuple[np.ndarray, ...], t: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`straight_tracks` of the motions whose :func:`straight_lines` are ``lines``."""
+    """``x`` and ``y`` of the :func:`is_straight_nominal` motions whose
+    :func:`straight_lines` are ``lines`` at every one of the times ``t``, each of shape
+    ``(n, t.size)``: row ``k`` is what motion ``k``'s own :meth:`Motion.position` gives,
+    bit for bit."""
     p0, direction, t_start, speed, length = lines
     s = np.clip((t[None, :] - t_start[:, None]) * speed[:, None], 0.0,
                 length[:, None])  # NominalMotion.s

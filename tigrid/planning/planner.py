@@ -156,8 +156,9 @@ class Planned:
         for an object kept at its nominal speed (unchanged or infeasible). No entries at
         all when :func:`plan` was asked not to keep them.
     worker_cpu_s : float
-        The CPU seconds the worker processes spent on this plan (``processes``; 0 when
-        it was planned in this process): what this process's own CPU time leaves out.
+        The CPU seconds the worker processes spent planning their parts (``processes``;
+        0 when it was planned in this process): what this process's own CPU time leaves
+        out, but for the workers' start and their hand-off of scenario and plans.
     """
 
     plan: Plan
@@ -240,7 +241,8 @@ def plan(scenario: Scenario, *, solver: str | Solver | None = None,
         the trace, reachability, STG and solver kernels (once per process and variant),
         kept apart from the planning stages and from ``total_s``; ``profile_s`` and
         ``verify_s`` add up the wall time of each robot's profile stages and checks, which
-        robots planned side by side run at once) and each object's legs.
+        robots planned side by side run at once), each object's legs and the CPU time
+        of the worker processes.
     """
     settings = scenario.planning.override(f"{scenario.source} (override)", solver=solver,
                                           objective=objective, regions=regions, ds=ds,
@@ -509,8 +511,10 @@ def _plan_parts(scenario: Scenario, settings: Settings, parts: list[list[str]],
         raise WorkerError(f"a planning worker process stopped ({exc}); plan again to start "
                           f"new ones") from None
     except BaseException:
-        for job in jobs:
-            job.cancel()
+        # A part that is running already cannot be cancelled: its workers go, so that the
+        # next plan does not wait behind it.
+        if [job for job in jobs if not job.cancel() and not job.done()]:
+            _Workers.discard()
         raise
     part_legs: dict[str, tuple[Leg, ...]] = {}
     part_of: dict[str, int] = {}
