@@ -21,7 +21,7 @@ from htmlpage import parse_html, svg_of
 from tigrid.cli import main
 from tigrid.study import bench
 from tigrid.study.harness import SERIAL, Progress, build_grid, plan_cases
-from tigrid.study.scaling import RUN_COLUMNS, run_study
+from tigrid.study.scaling import FLEET_PAGE_COLUMNS, RUN_COLUMNS, run_study
 
 SIZES, THREADS, SOLVERS, REPEATS = (48, 64), (1, 2), ("relax", "fmm", "skfmm"), 2
 # relax at each thread count, a serial solver once per size at one thread.
@@ -33,7 +33,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("scaling")
     paths = run_study(SIZES, THREADS, SOLVERS, "random", REPEATS, out, progress=False,
-                      fleet=(2, 3))
+                      fleet=(2, 3), fleet_processes=(1, 2))
     with open(paths["runs"], newline="") as handle:
         runs = list(csv.DictReader(handle))
     with open(paths["summary"], newline="") as handle:
@@ -156,10 +156,17 @@ def test_page_has_the_memory_floor_and_the_fleet_table(study):
     dashed = [p for p in svg.find_all("path") if "stroke-dasharray" in (p.get("style") or "")]
     assert len(dashed) == 2 * len(THREADS)
     fleet = pd.read_csv(paths["fleet"])
-    assert list(zip(fleet["density"], fleet["robots"], strict=True)) == [
-        ("sparse", 2), ("sparse", 3), ("dense", 2), ("dense", 3)]
+    assert list(zip(fleet["density"], fleet["processes"], fleet["robots"], strict=True)) == [
+        (density, k, n) for density in ("sparse", "dense") for k in (1, 2) for n in (2, 3)]
+    # Each row's gain is the same fleet's total in one process over its own.
+    one = fleet[fleet["processes"] == 1].set_index(["density", "robots"])["total_s"]
+    for row in fleet.itertuples():
+        assert row.speedup_vs_1process == pytest.approx(
+            one[(row.density, row.robots)] / row.total_s)
+    assert (fleet.loc[fleet["processes"] == 1, "speedup_vs_1process"] == 1).all()
     rows = page.find("section", id="fleet").find("table").find_all("tr")
     assert len(rows) == 1 + len(fleet)
+    assert [th.text().strip() for th in rows[0].find_all("th")] == list(FLEET_PAGE_COLUMNS)
 
 
 def test_the_floor_line_gives_the_bandwidth_and_the_compute_gains():

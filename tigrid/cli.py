@@ -157,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     scale.add_argument("--fleet", type=_int_list, default="8,16,32",
                        help="robot counts of the fleet planning benchmark on the page "
                             "(default: 8,16,32)")
+    scale.add_argument("--fleet-processes", type=_int_list, default="1,2",
+                       help="plan the fleet benchmark with each of these counts of worker "
+                            "processes (1: in one process; default: 1,2)")
     scale.add_argument("--no-fleet", action="store_true", help="leave the fleet benchmark out")
     scale.set_defaults(func=_cmd_scale)
 
@@ -607,7 +610,8 @@ def _cmd_scale(args: argparse.Namespace) -> int:
 
     try:
         paths = run_study(args.sizes, args.threads, args.solvers, args.grid, args.repeats,
-                          args.output, fleet=() if args.no_fleet else args.fleet)
+                          args.output, fleet=() if args.no_fleet else args.fleet,
+                          fleet_processes=args.fleet_processes)
     except ValueError as exc:
         raise ScenarioError(f"command line: {exc}") from None
     except RuntimeError as exc:  # a worker failed: its last lines of stderr say why

@@ -38,22 +38,32 @@ __all__ = ["DEFAULT_SIZES", "DEFAULT_THREADS", "RUN_COLUMNS", "SOLVERS", "fit_ex
 DEFAULT_SIZES = (256, 512, 1024)
 DEFAULT_THREADS = (1, 2)
 DEFAULT_FLEET = (8, 16, 32)
+DEFAULT_FLEET_PROCESSES = (1, 2)
+# The fleet table's columns on the page (fleet.csv has them all).
+FLEET_PAGE_COLUMNS = ("density", "processes", "robots", "obstacles", "pairs", "near_pairs",
+                      "planned", "plan_s", "verify_plan_s", "total_s", "ms_per_robot",
+                      "ms_per_pair", "cpu_per_wall", "exponent", "speedup_vs_1process")
 
 
 def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
               grid: str = "paper2", repeats: int = 3,
               out_dir: str | os.PathLike = "reports/scaling", *,
-              progress: bool = True, fleet: Sequence[int] = DEFAULT_FLEET) -> dict[str, Path]:
+              progress: bool = True, fleet: Sequence[int] = DEFAULT_FLEET,
+              fleet_processes: Sequence[int] = DEFAULT_FLEET_PROCESSES) -> dict[str, Path]:
     """Time every case and write the CSVs and the HTML page.
 
     The memory floor (:func:`tigrid.study.harness.memory_floor`) is measured at the same
     thread counts and drawn on the time plot; ``fleet``: robot counts of the lane-crossing
     fleet benchmark (:mod:`tigrid.study.bench_plan`, sparse and dense) whose table the page
-    shows (empty: none). Returns the paths written, keyed ``runs``, ``summary``, ``fit``,
-    ``floor``, ``fleet`` (when run) and ``html``.
+    shows (empty: none), planned in one process and in each of ``fleet_processes`` worker
+    processes (:func:`_fleet_table`). Returns the paths written, keyed ``runs``,
+    ``summary``, ``fit``, ``floor``, ``fleet`` (when run) and ``html``.
     """
     sizes, threads, solvers = [int(n) for n in sizes], [int(k) for k in threads], list(solvers)
     cases = plan_cases([grid], sizes, solvers, threads, int(repeats))
+    fleet_processes = list(dict.fromkeys(int(k) for k in fleet_processes))
+    if fleet and (not fleet_processes or min(fleet_processes) < 1):
+        raise ValueError(f"fleet processes must be integers >= 1, got {fleet_processes}")
     machine = machine_info()
     bar = Progress(enabled=progress)
     started = time.perf_counter()
@@ -62,7 +72,7 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     floor = memory_floor(threads)
     summary = summarize(runs)
     fit = fit_exponents(runs)
-    fleet_table = _fleet_table(fleet) if fleet else None
+    fleet_table = _fleet_table(fleet, fleet_processes) if fleet else None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"runs": out / "runs.csv", "summary": out / "summary.csv", "fit": out / "fit.csv",
@@ -83,16 +93,25 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     return paths
 
 
-def _fleet_table(robots: Sequence[int]) -> pd.DataFrame:
-    """The fleet benchmark, sparse then dense, with each density's fitted exponent."""
+def _fleet_table(robots: Sequence[int], processes: Sequence[int] = (1,)) -> pd.DataFrame:
+    """The fleet benchmark, sparse then dense, each planned with every count of worker
+    ``processes`` in turn (1: in this process), with the fitted ``exponent`` of each
+    density and count and ``speedup_vs_1process``: the same fleet's ``total_s`` in one
+    process over this row's (empty when 1 is not among ``processes``)."""
     from tigrid.study import bench_plan
 
     tables = []
     for density in ("sparse", "dense"):
-        table = bench_plan.bench_plan(robots, density)
-        table["exponent"] = bench_plan.exponent(table)
-        tables.append(table)
-    return pd.concat(tables, ignore_index=True)
+        for k in processes:
+            table = bench_plan.bench_plan(robots, density, processes=k)
+            table["exponent"] = bench_plan.exponent(table)
+            tables.append(table)
+    fleet = pd.concat(tables, ignore_index=True)
+    one = fleet[fleet["processes"] == 1].set_index(["density", "robots"])["total_s"]
+    alone = pd.Series([one.get((d, n), np.nan) for d, n in zip(fleet["density"],
+                                                                 fleet["robots"], strict=True)])
+    fleet["speedup_vs_1process"] = alone / fleet["total_s"]
+    return fleet
 
 
 def floor_times(runs: pd.DataFrame, floor: pd.DataFrame) -> pd.DataFrame:
@@ -169,7 +188,7 @@ def render_page(runs: pd.DataFrame, summary: pd.DataFrame, fit: pd.DataFrame,
         "time_uri": figures.scaling_time_figure(summary, "time per solve against cells",
                                                 floors),
         "floor": _table(floor) if floor is not None else None,
-        "fleet": _table(fleet) if fleet is not None else None,
+        "fleet": _table(fleet[list(FLEET_PAGE_COLUMNS)]) if fleet is not None else None,
         "speedup_fmm_uri": figures.scaling_speedup_figure(
             summary, "speedup_vs_fmm", "speed-up over serial fmm", "speed-up over fmm, 1 thread"),
         "speedup_threads_uri": figures.scaling_speedup_figure(
