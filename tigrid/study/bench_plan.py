@@ -2,9 +2,9 @@
 
 For each robot count N the fleet family (:func:`tigrid.study.families.fleet`) gives N
 robots and ``obstacles_per_robot`` x N obstacles of the chosen density, one fleet per seed
-of ``seed, ..., seed + seeds - 1``. The smallest fleet is planned once first, untimed
-(Taichi start-up and JIT compilation); then every fleet is planned ``repeats`` times and
-the plan verified (:func:`verify_plan`); per seed the medians are taken, and a size's row
+of ``seed, ..., seed + seeds - 1``. The smallest dense fleet is planned once first,
+untimed (Taichi start-up and JIT compilation, in the worker processes too); then every
+fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`); per seed the medians are taken, and a size's row
 is the sum over its seeds (counts and times), so the times per robot and per interacting
 pair are over all of them. One seed is one draw of where the obstacles cross: a small
 sparse fleet may have no conflict at all (seed 1's 8-robot fleet plans no robot), which
@@ -82,8 +82,9 @@ def bench_plan(robots: Sequence[int], density: str, repeats: int = 1, seed: int 
     ``processes``: the planner's worker processes (:func:`tigrid.planning.planner.plan`;
     the warm-up plan starts them).
     """
-    # Warm-up: JIT, caches, the worker processes.
-    plan(fleet_scenario(min(robots), density, seed), profile=profile, processes=processes,
+    # Warm-up: JIT, caches, the worker processes. A dense fleet, whose every robot meets
+    # obstacles: a sparse one may plan no robot (seed 1's 8) and so compile nothing.
+    plan(fleet_scenario(min(robots), "dense", seed), profile=profile, processes=processes,
          keep_legs=False)
     rows = []
     for n in robots:
