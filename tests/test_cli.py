@@ -216,3 +216,13 @@ def test_plan_with_worker_processes_writes_the_same_plan(tmp_path, monkeypatch):
     assert main(["plan", str(fleet), "--processes", "2", "-o", str(two)]) == 0
     assert untimed(json.loads(two.read_text())) == untimed(json.loads(one.read_text()))
     assert len(parts) == 1 and len(parts[0]) == 2
+    # The report plans the same in worker processes, afresh and for a plan file's
+    # reference (whose differences are then none).
+    report = tmp_path / "report"
+    assert main(["report", str(fleet), "--processes", "2", "-o", str(report)]) == 0
+    assert untimed(json.loads((report / "plan.json").read_text())) == \
+        untimed(json.loads(one.read_text()))
+    again = tmp_path / "again"
+    assert main(["report", str(fleet), "--plan", str(one), "--processes", "2",
+                 "-o", str(again)]) == 0
+    assert len(parts) == 3

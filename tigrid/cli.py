@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "planning now")
     _add_param_option(report)
     _add_runtime_options(report)
+    _add_processes_option(report)
     report.set_defaults(func=_cmd_report)
 
     export = sub.add_parser("export", help="write a plan's samples as CSV or JSON rows")
@@ -512,7 +513,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     out_dir = args.output if args.output is not None else os.path.join(
         "reports", report_slug(scenario.name))
     check_output_dir(out_dir, ("index.html",) if args.plan else ("index.html", "plan.json"))
-    result = pipeline.run(scenario, plan_file=args.plan)
+    result = pipeline.run(scenario, plan_file=args.plan, processes=args.processes)
     _warn_fallback()
     shown = result.plan
     path = build_report(result, out_dir)

@@ -191,8 +191,8 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
         approaches and solver agreement on every leg; without it a fresh plan keeps no
         legs (a plan file's fresh reference still does).
     processes : int
-        Plan in this many worker processes where the objects allow it (see
-        :func:`tigrid.planning.planner.plan`).
+        Plan (a fresh plan, or a plan file's fresh reference) in this many worker
+        processes where the objects allow it (see :func:`tigrid.planning.planner.plan`).
     """
     timings: dict[str, float] = {}
     clock = time.perf_counter()
@@ -209,7 +209,7 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
         timings["load_s"] = time.perf_counter() - clock
         if replan:
             clock = time.perf_counter()
-            planned = _replan(scenario, shown)
+            planned = _replan(scenario, shown, processes)
             reference, legs = planned.plan, planned.legs
             timings["plan_s"] = time.perf_counter() - clock
 
@@ -263,10 +263,11 @@ def load_plan_for(path: str | os.PathLike, scenario: Scenario) -> Plan:
     return loaded
 
 
-def _replan(scenario: Scenario, shown: Plan) -> Planned:
+def _replan(scenario: Scenario, shown: Plan, processes: int = 1) -> Planned:
     """Plan ``scenario`` afresh with the settings ``shown`` was made with."""
     used = shown.settings or scenario.planning
-    return plan(scenario, **{key: getattr(used, key) for key in used.OVERRIDABLE})
+    return plan(scenario, processes=processes,
+                **{key: getattr(used, key) for key in used.OVERRIDABLE})
 
 
 def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str, Difference]:

@@ -4,12 +4,12 @@ For each robot count N the fleet family (:func:`tigrid.study.families.fleet`) gi
 robots and ``obstacles_per_robot`` x N obstacles of the chosen density, one fleet per seed
 of ``seed, ..., seed + seeds - 1``. The smallest dense fleet is planned once first,
 untimed (Taichi start-up and JIT compilation, in the worker processes too); then every
-fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`); per seed the medians are taken, and a size's row
-is the sum over its seeds (counts and times), so the times per robot and per interacting
-pair are over all of them. One seed is one draw of where the obstacles cross: a small
-sparse fleet may have no conflict at all (seed 1's 8-robot fleet plans no robot), which
-several seeds average out of the fitted exponent. A grid
-shape met for the first time in a timed plan compiles its solver there: that is the
+fleet is planned ``repeats`` times and the plan verified (:func:`verify_plan`); per seed
+the medians are taken, and a size's row is the sum over its seeds (counts and times), so
+the times per robot and per interacting pair are over all of them. One seed is one draw of
+where the obstacles cross: a small sparse fleet may have no conflict at all (seed 1's
+8-robot fleet plans no robot), which several seeds average out of the fitted exponent. A
+grid shape met for the first time in a timed plan compiles its solver there: that is the
 plan's ``warmup_s``, shown apart and not counted in ``plan_s`` and ``total_s``. The
 interacting pairs (``pairs``) are every robot with every object it must avoid, as a
 brute-force planner processes them; ``near_pairs`` are those whose nominal motions the
@@ -17,9 +17,9 @@ broad phase keeps (:func:`tigrid.check.broad.window` with margin R_i + R_j), the
 with real work. The exponent is the least-squares slope of log(total) against log(N).
 ``cpu_s`` is the CPU time (every thread's, :func:`time.process_time`) over the plan and
 its verification, of this process and, with ``processes`` > 1, of the planner's worker
-processes (:attr:`tigrid.planning.planner.Planned.worker_cpu_s`), and ``cpu_per_wall``
-its ratio to ``total_s``: how much of the cores planning used (at most the thread or
-process count; a compilation in a timed plan, shown in ``warmup_s``, adds its CPU time).
+processes (:attr:`tigrid.planning.planner.Planned.worker_cpu_s`), and ``cpu_per_wall`` its
+ratio to ``total_s``: how much of the cores planning used (at most the thread or process
+count; a compilation in a timed plan, shown in ``warmup_s``, adds its CPU time).
 
 Benchmarks are scripts: nothing here asserts on timing.
 """
