@@ -178,3 +178,24 @@ def test_parse_scenario_conflicts_in_memory():
          "path": [{"line": [5.0, -5.0]}]}]})
     (c,) = nominal_conflicts(sc)
     assert c.t_closest == pytest.approx(5.0, abs=1e-6) and c.distance < 1e-6
+
+
+@pytest.mark.parametrize("family, seed", [("fleet", 1), ("fleet", 3), ("random", 3),
+                                          ("crossing", 4)])
+def test_nominal_conflicts_are_those_of_every_pair(family, seed):
+    # The broad phase takes an object's pairs all at once; it may skip only pairs without
+    # a conflict: the list is that of every pair with a controllable object, in order.
+    from tigrid.model.geometry import nominal_motion
+    from tigrid.study import families
+
+    parameters = {"robots": 6, "obstacles": 12, "density": "dense"} if family == "fleet" \
+        else {}
+    sc = parse_scenario(families.generate(family, seed, **parameters))
+    ordered = sc.controllable() + sc.uncontrolled()
+    motions = [nominal_motion(o, sc.planning.after_goal) for o in ordered]
+    every = [c for i in range(len(ordered)) for j in range(i + 1, len(ordered))
+             if ordered[i].controllable or ordered[j].controllable
+             for c in pair_conflicts(motions[i], motions[j])]
+    found = nominal_conflicts(sc)
+    assert found == sorted(every, key=lambda c: c.t_first)
+    assert found  # these seeds have conflicts (4, 5, 3 and 2)

@@ -82,3 +82,29 @@ def test_the_report_renders_a_run_without_computing_one(example, tmp_path, monke
     with pytest.raises(AssertionError, match="computed"):  # the patches bite
         pipeline.run(result.scenario)
     assert build_report(result, tmp_path / "r").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("source", ["paper_example2.toml", "fleet"])
+def test_closest_approaches_are_the_smallest_of_every_pair(source, scenarios_dir):
+    # Through the broad phase, against one encounter per pair: the same smallest
+    # clearance, and the object named has it; obstacles as the verifier has them.
+    from tigrid.check.verify import encounter
+    from tigrid.model.geometry import NominalMotion
+    from tigrid.model.scenario import parse_scenario
+    from tigrid.study.families import fleet
+
+    scenario = (parse_scenario(fleet(3, robots=6, obstacles=12, density="dense"))
+                if source == "fleet" else tigrid.load_scenario(scenarios_dir / source))
+    shown = tigrid.plan(scenario).plan
+    motions = pipeline.plan_motions(scenario, shown)
+    assert all(isinstance(motions[o.name], NominalMotion) for o in scenario.uncontrolled())
+    closest = pipeline.closest_approaches(scenario, shown)
+    step = scenario.planning.sample_dt
+    assert set(closest) == {o.name for o in scenario.controllable()}
+    for spec in scenario.controllable():
+        every = {o.name: encounter(motions[spec.name], motions[o.name], step)
+                 for o in scenario.avoided_by(spec)}
+        smallest = min(hit.clearance for hit in every.values())
+        found = closest[spec.name]
+        assert found.clearance == smallest == every[found.other].clearance
+        assert found.t == every[found.other].t

@@ -17,10 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tigrid.check.broad import Crowd
 from tigrid.check.conflicts import Conflict, nominal_conflicts
-from tigrid.check.verify import Violation, encounter, object_motion, verify_plan
+from tigrid.check.verify import Violation, encounters, object_motion, verify_plan
 from tigrid.errors import PlanFileError
-from tigrid.model.geometry import desired_arrival, path_of
+from tigrid.model.geometry import Motion, desired_arrival, nominal_motion, path_of
 from tigrid.model.plan import Plan, load_plan
 from tigrid.model.scenario import ObjectSpec, Scenario
 from tigrid.planning.planner import STAGES, Leg, Planned, plan
@@ -29,7 +30,8 @@ from tigrid.tolerances import SAME_PLAN_RTOL, SAME_POINT
 
 __all__ = ["STAGE_LABELS", "Agreement", "Closest", "Difference", "Run", "SubtaskArrival",
            "checked_objects", "closest_approaches", "compare_plans", "load_plan_for",
-           "ordered_stages", "run", "solver_agreement", "subtask_arrivals", "whole_path_stg"]
+           "ordered_stages", "plan_motions", "run", "solver_agreement", "subtask_arrivals",
+           "whole_path_stg"]
 
 # What each planner stage is called on tables; ``STAGES`` is their order.
 STAGE_LABELS = {"warmup_s": "warm-up (not in total)", "stg_s": "STG", "solve_s": "Eikonal solve",
@@ -225,10 +227,11 @@ def run(scenario: Scenario, *, solver: str | None = None, objective: str | None 
                    reference=reference, differences=differences)
 
     clock = time.perf_counter()
-    whole_path = {spec.name: whole_path_stg(scenario, spec, shown)
+    motions = plan_motions(scenario, shown)
+    whole_path = {spec.name: whole_path_stg(scenario, spec, shown, motions)
                   for spec in scenario.controllable() if not legs.get(spec.name)}
     conflicts = tuple(nominal_conflicts(scenario))
-    closest = closest_approaches(scenario, shown)
+    closest = closest_approaches(scenario, shown, motions)
     subtasks = subtask_arrivals(scenario, shown)
     timings["details_s"] = time.perf_counter() - clock
     clock = time.perf_counter()
@@ -301,37 +304,54 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
     return out
 
 
-def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan) -> STG:
+def plan_motions(scenario: Scenario, shown: Plan) -> dict[str, Motion]:
+    """Every object's motion in ``shown``, by name, as the verifier reads them: a
+    controllable object's from its samples, an obstacle's nominal (which its samples
+    must follow), with the scenario's ``after_goal``."""
+    after_goal = scenario.planning.after_goal
+    return {spec.name: object_motion(spec, shown.object(spec.name).samples, after_goal)
+            if spec.controllable else nominal_motion(spec, after_goal)
+            for spec in scenario.objects}
+
+
+def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan,
+                   motions: Mapping[str, Motion] | None = None) -> STG:
     """The whole-path STG of ``spec`` among ``shown``'s motions of what it must avoid, at
-    the resolution the plan records for it (else the settings' one)."""
+    the resolution the plan records for it (else the settings' one). ``motions``:
+    :func:`plan_motions` of ``shown``, when the caller has them already."""
     settings = shown.settings or scenario.planning
-    obstacles = [object_motion(o, shown.object(o.name).samples, settings.after_goal)
-                 for o in scenario.avoided_by(spec)]
+    motions = plan_motions(scenario, shown) if motions is None else motions
+    obstacles = [motions[o.name] for o in scenario.avoided_by(spec)]
     grid = shown.object(spec.name).grid or object_grid(settings, spec, obstacles)
     return build_stg(path_of(spec), spec.radius, spec.speed, spec.v_min, spec.v_max, obstacles,
                      t0=spec.start_time, horizon=grid.horizon, ds=grid.ds,
                      regions=settings.regions)
 
 
-def closest_approaches(scenario: Scenario, shown: Plan) -> dict[str, Closest]:
+def closest_approaches(scenario: Scenario, shown: Plan,
+                       motions: Mapping[str, Motion] | None = None) -> dict[str, Closest]:
     """Per controllable object, where in ``shown`` it comes closest to what it avoids.
 
-    The verifier's encounter (:func:`tigrid.check.verify.encounter`): the clearance is the
-    smallest sampled one, sharpened around its minimum.
+    The verifier's encounters (:func:`tigrid.check.verify.encounters`, through the broad
+    phase: the exact minimum clearance, the pairs that cannot reach it left out): the
+    clearance is the smallest sampled one, sharpened around its minimum. Of pairs at the
+    same clearance, one is named. ``motions``: :func:`plan_motions` of ``shown``, when
+    the caller has them already.
     """
     step = scenario.planning.sample_dt
-    motions = {spec.name: object_motion(spec, shown.object(spec.name).samples,
-                                        scenario.planning.after_goal)
-               for spec in scenario.objects}
+    motions = plan_motions(scenario, shown) if motions is None else motions
+    crowd = Crowd([motions[spec.name] for spec in scenario.objects])
+    position = {spec.name: k for k, spec in enumerate(scenario.objects)}
     out = {}
     for spec in scenario.controllable():
         me = motions[spec.name]
-        hits = [(encounter(me, motions[other.name], step), other.name)
-                for other in scenario.avoided_by(spec)]
-        hits = [(hit, name) for hit, name in hits if np.isfinite(hit.clearance)]
-        if not hits:
+        avoided = scenario.avoided_by(spec)
+        found, clearance = encounters(me, crowd.take([position[o.name] for o in avoided]),
+                                      step)
+        if not np.isfinite(clearance):
             continue
-        hit, other = min(hits, key=lambda pair: pair[0].clearance)
+        k = next(k for k, hit in enumerate(found) if hit.clearance == clearance)
+        hit, other = found[k], avoided[k].name
         (x, y), (ox, oy) = (motion.position(np.array(hit.t))
                             for motion in (me, motions[other]))
         out[spec.name] = Closest(spec.name, other, float(hit.clearance), float(hit.t),

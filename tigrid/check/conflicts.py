@@ -51,15 +51,17 @@ def nominal_conflicts(scenario: Scenario) -> list[Conflict]:
     after = scenario.planning.after_goal
     ordered = scenario.controllable() + scenario.uncontrolled()
     motions = [nominal_motion(o, after) for o in ordered]
+    crowd = broad.Crowd(motions)
     found = []
     for i, a in enumerate(ordered):
-        for j in range(i + 1, len(ordered)):
-            if not (a.controllable or ordered[j].controllable):
-                continue
-            # Broad phase: a pair that never comes within R_i + R_j + margin has none.
-            margin = motions[i].radius + motions[j].radius
-            if broad.window(motions[i], motions[j], margin).empty:
-                continue
+        if not a.controllable:
+            break  # the obstacles come last: no later object is controllable
+        later = np.arange(i + 1, len(ordered))
+        others = crowd.take(later)
+        # Broad phase, all of an object's pairs at once: a pair that never comes within
+        # R_i + R_j + margin (margin R_i + R_j) has no conflict.
+        near = ~broad.windows(motions[i], others, a.radius + others.radius).empty
+        for j in later[near]:
             found += pair_conflicts(motions[i], motions[j])
     return sorted(found, key=lambda c: c.t_first)
 
