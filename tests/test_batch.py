@@ -496,7 +496,8 @@ def test_faults_are_recorded_and_the_rest_complete(client, tmp_path, monkeypatch
     result = batch.run_batch(batch.expand(files, []), out, client, timeout=10.0,
                              plan=_fails_for({"boom": "raise", "hang": "hang", "kill": "kill"}))
     rows = pd.read_csv(out / "results.csv").set_index("scenario")
-    assert (result.ran, result.failed) == (9, 3), rows[["status", "reason", "worker"]]
+    assert (result.ran, result.failed) == (9, 3), rows[["status", "reason", "worker"]].to_dict(
+        "index")  # every row whole, should it fail
     assert rows.loc["boom", "reason"] == "RuntimeError: injected fault"
     assert rows.loc["hang", "reason"] == "timed out after 10 s (--task-timeout)"
     assert "KilledWorker" in rows.loc["kill", "reason"]
