@@ -88,7 +88,7 @@ def test_the_report_renders_a_run_without_computing_one(example, tmp_path, monke
 def test_closest_approaches_are_the_smallest_of_every_pair(source, scenarios_dir):
     # Through the broad phase, against one encounter per pair: the same smallest
     # clearance, and the object named has it; obstacles as the verifier has them.
-    from tigrid.check.verify import encounter
+    from tigrid.check.verify import encounter, plan_motions
     from tigrid.model.geometry import NominalMotion
     from tigrid.model.scenario import parse_scenario
     from tigrid.study.families import fleet
@@ -96,7 +96,7 @@ def test_closest_approaches_are_the_smallest_of_every_pair(source, scenarios_dir
     scenario = (parse_scenario(fleet(3, robots=6, obstacles=12, density="dense"))
                 if source == "fleet" else tigrid.load_scenario(scenarios_dir / source))
     shown = tigrid.plan(scenario).plan
-    motions = pipeline.plan_motions(scenario, shown)
+    motions = plan_motions(scenario, shown)
     assert all(isinstance(motions[o.name], NominalMotion) for o in scenario.uncontrolled())
     closest = pipeline.closest_approaches(scenario, shown)
     step = scenario.planning.sample_dt

@@ -17,11 +17,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tigrid.check.broad import Crowd
 from tigrid.check.conflicts import Conflict, nominal_conflicts
-from tigrid.check.verify import Violation, encounters, object_motion, verify_plan
+from tigrid.check.verify import (
+    Violation,
+    avoided_crowds,
+    encounters,
+    object_motion,
+    plan_motions,
+    verify_plan,
+)
 from tigrid.errors import PlanFileError
-from tigrid.model.geometry import Motion, desired_arrival, nominal_motion, path_of
+from tigrid.model.geometry import Motion, desired_arrival, path_of
 from tigrid.model.plan import Plan, load_plan
 from tigrid.model.scenario import ObjectSpec, Scenario
 from tigrid.planning.planner import STAGES, Leg, Planned, plan
@@ -30,8 +36,7 @@ from tigrid.tolerances import SAME_PLAN_RTOL, SAME_POINT
 
 __all__ = ["STAGE_LABELS", "Agreement", "Closest", "Difference", "Run", "SubtaskArrival",
            "checked_objects", "closest_approaches", "compare_plans", "load_plan_for",
-           "ordered_stages", "plan_motions", "run", "solver_agreement", "subtask_arrivals",
-           "whole_path_stg"]
+           "ordered_stages", "run", "solver_agreement", "subtask_arrivals", "whole_path_stg"]
 
 # What each planner stage is called on tables; ``STAGES`` is their order.
 STAGE_LABELS = {"warmup_s": "warm-up (not in total)", "stg_s": "STG", "solve_s": "Eikonal solve",
@@ -304,21 +309,11 @@ def compare_plans(scenario: Scenario, shown: Plan, reference: Plan) -> dict[str,
     return out
 
 
-def plan_motions(scenario: Scenario, shown: Plan) -> dict[str, Motion]:
-    """Every object's motion in ``shown``, by name, as the verifier reads them: a
-    controllable object's from its samples, an obstacle's nominal (which its samples
-    must follow), with the scenario's ``after_goal``."""
-    after_goal = scenario.planning.after_goal
-    return {spec.name: object_motion(spec, shown.object(spec.name).samples, after_goal)
-            if spec.controllable else nominal_motion(spec, after_goal)
-            for spec in scenario.objects}
-
-
 def whole_path_stg(scenario: Scenario, spec: ObjectSpec, shown: Plan,
                    motions: Mapping[str, Motion] | None = None) -> STG:
     """The whole-path STG of ``spec`` among ``shown``'s motions of what it must avoid, at
     the resolution the plan records for it (else the settings' one). ``motions``:
-    :func:`plan_motions` of ``shown``, when the caller has them already."""
+    :func:`tigrid.check.verify.plan_motions` of ``shown``, when the caller has them already."""
     settings = shown.settings or scenario.planning
     motions = plan_motions(scenario, shown) if motions is None else motions
     obstacles = [motions[o.name] for o in scenario.avoided_by(spec)]
@@ -335,23 +330,19 @@ def closest_approaches(scenario: Scenario, shown: Plan,
     The verifier's encounters (:func:`tigrid.check.verify.encounters`, through the broad
     phase: the exact minimum clearance, the pairs that cannot reach it left out): the
     clearance is the smallest sampled one, sharpened around its minimum. Of pairs at the
-    same clearance, one is named. ``motions``: :func:`plan_motions` of ``shown``, when
-    the caller has them already.
+    same clearance, one is named. ``motions``: :func:`tigrid.check.verify.plan_motions`
+    of ``shown``, when the caller has them already.
     """
     step = scenario.planning.sample_dt
     motions = plan_motions(scenario, shown) if motions is None else motions
-    crowd = Crowd([motions[spec.name] for spec in scenario.objects])
-    position = {spec.name: k for k, spec in enumerate(scenario.objects)}
     out = {}
-    for spec in scenario.controllable():
+    for spec, others in avoided_crowds(scenario, motions):
         me = motions[spec.name]
-        avoided = scenario.avoided_by(spec)
-        found, clearance = encounters(me, crowd.take([position[o.name] for o in avoided]),
-                                      step)
+        found, clearance = encounters(me, others, step)
         if not np.isfinite(clearance):
             continue
         k = next(k for k, hit in enumerate(found) if hit.clearance == clearance)
-        hit, other = found[k], avoided[k].name
+        hit, other = found[k], others[k].name
         (x, y), (ox, oy) = (motion.position(np.array(hit.t))
                             for motion in (me, motions[other]))
         out[spec.name] = Closest(spec.name, other, float(hit.clearance), float(hit.t),

@@ -22,7 +22,7 @@ collision.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -336,29 +336,45 @@ def verify_plan(scenario: Scenario, plan: Plan) -> list[Violation]:
         an object twice or one the scenario does not have, or a different ``controllable``
         or ``priority``.
     """
-    after_goal = scenario.planning.after_goal
     step = scenario.planning.sample_dt
     entries = plan_entries(scenario, plan)
+    motions = _motions(scenario, entries)
     found: list[Violation] = []
-    motions = {}
-    for spec in scenario.objects:
-        entry = entries.get(spec.name)
-        if spec.controllable:
-            motions[spec.name] = object_motion(spec, entry.samples, after_goal)
-            continue
-        motions[spec.name] = nominal_motion(spec, after_goal)
-        if entry is not None:
-            found += _obstacle_entry(spec, entry, motions[spec.name])
-    # Every object's attributes for the broad phase, gathered once for all the checks.
-    crowd = broad.Crowd([motions[spec.name] for spec in scenario.objects])
-    position = {spec.name: k for k, spec in enumerate(scenario.objects)}
-    for spec in scenario.controllable():
+    for spec in scenario.uncontrolled():
+        if spec.name in entries:
+            found += _obstacle_entry(spec, entries[spec.name], motions[spec.name])
+    for spec, others in avoided_crowds(scenario, motions):
         entry = entries[spec.name]
-        others = crowd.take([position[other.name] for other in scenario.avoided_by(spec)])
         found += _status(spec, entry)
         found += check_object(spec, entry.samples, motions[spec.name], others, step,
                               infeasible=entry.status is Status.INFEASIBLE)[0]
     return found
+
+
+def plan_motions(scenario: Scenario, plan: Plan) -> dict[str, Motion]:
+    """Every object's motion in ``plan``, by name, as :func:`verify_plan` reads them: a
+    controllable object's from its samples, an obstacle's nominal (which its samples
+    must follow), with the scenario's ``after_goal``. Raises PlanFileError as
+    :func:`plan_entries` does."""
+    return _motions(scenario, plan_entries(scenario, plan))
+
+
+def _motions(scenario: Scenario, entries: dict[str, ObjectPlan]) -> dict[str, Motion]:
+    after_goal = scenario.planning.after_goal
+    return {spec.name: object_motion(spec, entries[spec.name].samples, after_goal)
+            if spec.controllable else nominal_motion(spec, after_goal)
+            for spec in scenario.objects}
+
+
+def avoided_crowds(scenario: Scenario, motions: Mapping[str, Motion]
+                   ) -> Iterator[tuple[ObjectSpec, broad.Crowd]]:
+    """Per controllable object in priority order, the object and the crowd of the
+    ``motions`` it must avoid (:meth:`Scenario.avoided_by`), taken out of one crowd of
+    every object's, gathered once (:class:`tigrid.check.broad.Crowd`)."""
+    crowd = broad.Crowd([motions[spec.name] for spec in scenario.objects])
+    position = {spec.name: k for k, spec in enumerate(scenario.objects)}
+    for spec in scenario.controllable():
+        yield spec, crowd.take([position[other.name] for other in scenario.avoided_by(spec)])
 
 
 def plan_entries(scenario: Scenario, plan: Plan) -> dict[str, ObjectPlan]:
