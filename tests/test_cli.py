@@ -194,6 +194,12 @@ def test_export_json_to_a_file_states_units(plan_file, tmp_path, capsys):
     rows = [r for r in data["rows"] if r["object"] == plan.objects[0].name]
     assert len(rows) == len(first) and rows[-1]["t"] == first.t[-1]
     assert [p.name for p in tmp_path.iterdir()] == ["samples.json"]  # no temporary left
+    # Every number as it is in the plan, to the last bit; one row per line.
+    for obj in plan.objects:
+        mine = [r for r in data["rows"] if r["object"] == obj.name]
+        for key in ("t", "s", "v", "a", "x", "y", "heading", "j"):
+            np.testing.assert_array_equal([r[key] for r in mine], getattr(obj.samples, key))
+    assert len(out.read_text().splitlines()) == len(data["rows"]) + 2
 
 
 def test_export_of_a_bad_plan_file_writes_nothing(tmp_path, capsys):
@@ -226,3 +232,31 @@ def test_plan_with_worker_processes_writes_the_same_plan(tmp_path, monkeypatch):
     assert main(["report", str(fleet), "--plan", str(one), "--processes", "2",
                  "-o", str(again)]) == 0
     assert len(parts) == 3
+
+
+def test_export_keeps_awkward_names_and_every_bit(plan_file):
+    import csv
+    import dataclasses
+    import io
+
+    from tigrid.model.export import export_chunks
+
+    plan = load_plan(plan_file)
+    names = ['a,b "c"', "50% %s", "r\u00f6\u2028bot"]
+    plan = dataclasses.replace(plan, objects=[
+        dataclasses.replace(obj, name=name)
+        for obj, name in zip(plan.objects[:3], names, strict=True)])
+    text = b"".join(export_chunks(plan, "csv")).decode()
+    rows = list(csv.reader(io.StringIO(text, newline="")))
+    assert rows[0] == ["object", "t", "s", "v", "a", "x", "y", "heading", "j"]
+    for obj in plan.objects:
+        mine = [row for row in rows[1:] if row[0] == obj.name]
+        assert len(mine) == len(obj.samples)
+        for k, key in enumerate(rows[0][1:], start=1):
+            np.testing.assert_array_equal([float(row[k]) for row in mine],
+                                          getattr(obj.samples, key))
+    data = json.loads(b"".join(export_chunks(plan, "json")))
+    assert [r["object"] for r in data["rows"]] == [
+        obj.name for obj in plan.objects for _ in range(len(obj.samples))]
+    with pytest.raises(ValueError, match="unknown export format"):
+        export_chunks(plan, "xml")

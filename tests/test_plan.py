@@ -1,5 +1,6 @@
 """The planner end to end: verified plans, limits, statuses, determinism, the CLI."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -11,7 +12,7 @@ from untimed import untimed
 
 from tigrid.check.verify import encounter, object_motion, verify_plan
 from tigrid.model.geometry import path_of
-from tigrid.model.plan import Plan, Status, load_plan
+from tigrid.model.plan import Plan, Samples, Status, load_plan
 from tigrid.model.scenario import load_scenario, parse_scenario
 from tigrid.planning.planner import plan
 from tigrid.planning.stg import build_stg
@@ -187,6 +188,39 @@ def test_plan_round_trips_through_json(paper_plans):
     again = Plan.from_dict(json.loads(text))
     assert again.to_json() == text
     assert verify_plan(scenario, again) == []
+
+
+def test_plan_file_keeps_every_double_and_one_line_per_sample_list(paper_plans, tmp_path):
+    _, plans = paper_plans["paper_example2"]
+    shown = plans["relax"].plan
+    out = tmp_path / "plan.json"
+    shown.write(out)
+    text = out.read_text()
+    assert text == shown.to_json()
+    # The standard library's parser reads the same plan, to the last bit.
+    assert Plan.from_dict(json.loads(text)).to_dict() == shown.to_dict()
+    listed = [key for obj in shown.objects for key in Samples.KEYS
+              if getattr(obj.samples, key) is not None]
+    samples = sum(len(obj.samples) for obj in shown.objects)
+    assert len(text.splitlines()) < samples / 10
+    assert sum(line.lstrip().startswith(('"samples": {"t": [', '"s": [', '"v": [', '"a": [',
+                                         '"x": [', '"y": [', '"heading": [', '"j": ['))
+               for line in text.splitlines()) == len(listed)
+
+
+def test_a_plan_with_a_non_finite_sample_is_not_written(paper_plans, tmp_path):
+    _, plans = paper_plans["paper_example2"]
+    shown = plans["relax"].plan
+    obj = shown.objects[1]
+    v = obj.samples.v.copy()
+    v[3] = np.nan
+    broken = dataclasses.replace(shown, objects=[
+        shown.objects[0], dataclasses.replace(obj, samples=dataclasses.replace(obj.samples, v=v)),
+        *shown.objects[2:]])
+    out = tmp_path / "plan.json"
+    with pytest.raises(ValueError, match=f"'{obj.name}': samples.v is not finite"):
+        broken.write(out)
+    assert list(tmp_path.iterdir()) == []
 
 
 def _run(*args, cwd=None):

@@ -15,6 +15,7 @@ import pytest
 from htmlpage import parse_html, records
 
 import tigrid
+from tigrid.check.verify import object_motion
 from tigrid.report import figures
 from tigrid.report.scenario import build_report
 
@@ -263,3 +264,95 @@ def test_a_matching_plan_file_is_good_news(scenarios_dir, tmp_path):
     changes = page.find("section", id="changes")
     assert "good" in changes.classes and "match" in changes.text()
     assert math.isfinite(float(page.find("span", id="agreement-max").text()))
+
+
+@pytest.fixture(scope="module")
+def fleet_run():
+    """A run of three dense-fleet robots, each avoiding 12 to 14 objects."""
+    from tigrid.study.bench_plan import fleet_scenario
+
+    return tigrid.run(fleet_scenario(3, "dense", obstacles_per_robot=4))
+
+
+def test_a_fleets_figures_name_the_nearest_objects_and_sum_up_the_rest(fleet_run, tmp_path):
+    # Beyond figures.NAMED the legends would list every object (a 128-robot fleet's,
+    # hundreds).
+    result = fleet_run
+    scenario = result.scenario
+    page = parse_html(build_report(result, tmp_path / "r").read_text())
+    for spec in scenario.controllable():
+        section = page.find("section", id=f"object-{spec.name}")
+        avoided = scenario.avoided_by(spec)
+        assert len(avoided) > figures.NAMED
+        clearance = _tree(section.find("img", alt=f"{spec.name}: clearance over time"))
+        named = {n.get("id").removeprefix("clearance-") for n in _by_id(clearance, "clearance-")
+                 } - {"zero", "min", "others"}
+        assert len(named) == figures.NAMED
+        # The named ones are the nearest (sampled as the figure samples them), and always
+        # the object of the exact closest approach.
+        near = result.closest[spec.name]
+        assert near.other in named
+        me = object_motion(spec, result.plan.object(spec.name).samples, "vanish")
+        t = np.linspace(me.t_start, me.t_end, 800)
+        nearest = {}
+        for other in avoided:
+            them = object_motion(other, result.plan.object(other.name).samples, "vanish")
+            d = np.hypot(*(me.position(t) - them.position(t)).T) - spec.radius - other.radius
+            nearest[other.name] = np.nanmin(np.where(me.present(t) & them.present(t), d,
+                                                     np.nan))
+        assert set(sorted(nearest, key=nearest.get)[:figures.NAMED - 1]) <= named
+        legend = _legend(clearance)
+        assert f"lowest of the {len(avoided) - figures.NAMED} other objects" in legend
+        for stg in section.find("div", cls="stg").find_all("img"):
+            entries = [e for e in _legend(_tree(stg)) if e.startswith("forbidden")]
+            assert len(entries) == figures.NAMED + 1
+            assert entries[-1].startswith("forbidden regions of ")
+
+
+def test_column_steps_draw_every_column_exactly():
+    rng = np.random.default_rng(4)
+    n, width = 500, 0.2
+    centres = 3.0 + width * np.arange(n)
+    runs = np.repeat(rng.normal(size=40), rng.integers(1, 25, size=40))[:n]
+    lo = np.resize(runs, n)
+    hi = lo + np.repeat(rng.uniform(1, 2, size=n // 10), 10)
+    lo[100:130] = hi[100:130] = np.nan
+    lo[480:] = hi[480:] = 7.0  # a constant run just before the end, and before the gap:
+    lo[90:100], hi[90:100] = 1.0, 2.0
+    x, (lo_steps, hi_steps) = figures.column_steps(centres, width, lo, hi)
+    assert x.size < n / 3
+    # Each column lies within one step (its two corners) that holds its values.
+    for c, want_lo, want_hi in zip(centres, lo, hi, strict=True):
+        (k,) = np.flatnonzero((x[0::2] < c) & (c < x[1::2]))
+        np.testing.assert_array_equal([lo_steps[2 * k], lo_steps[2 * k + 1],
+                                       hi_steps[2 * k], hi_steps[2 * k + 1]],
+                                      [want_lo, want_lo, want_hi, want_hi])
+    # Drawn, the filled stretches are exactly the columns without NaN, edge to edge.
+    fig = figures.new_figure(4, 3)
+    ax = fig.add_subplot(1, 1, 1)
+    spans = sorted((p.vertices[:, 0].min(), p.vertices[:, 0].max())
+                   for p in ax.fill_between(x, lo_steps, hi_steps).get_paths())
+    np.testing.assert_allclose(spans, [(centres[0] - width / 2, centres[99] + width / 2),
+                                       (centres[130] - width / 2, centres[-1] + width / 2)])
+
+
+def test_figures_rendered_in_worker_processes_are_the_same(fleet_run, monkeypatch):
+    from tigrid.report import scenario as page_module
+
+    result = fleet_run
+    alone = page_module.collect(result)
+    monkeypatch.setattr(page_module, "_FIGURES_PER_WORKER", 1)
+    calls = []
+    real = page_module.ProcessPoolExecutor
+
+    def pool(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(page_module, "ProcessPoolExecutor", pool)
+    shared = page_module.collect(result, processes=2)
+    assert calls == [(2,)]
+    for a, b in zip(alone["sections"], shared["sections"], strict=True):
+        assert a.motion_uri == b.motion_uri and a.clearance_uri == b.clearance_uri
+        assert [(s["uri"], s["map"]) for s in a.stgs] == [(s["uri"], s["map"]) for s in b.stgs]
+    assert alone["timeline"] == shared["timeline"]

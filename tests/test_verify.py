@@ -5,6 +5,9 @@ touch or barely clear."""
 import copy
 import json
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -337,6 +340,43 @@ def test_pathological_json_is_one_line(text, safe, tmp_path, capsys):
     assert main(["verify", str(tmp_path / "s.toml"), str(tmp_path / "p.json")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("tigrid: error: ")
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, 10**400])
+def test_a_number_json_cannot_hold_is_refused_by_its_key(value, safe, tmp_path, capsys):
+    # Python's json.dumps writes NaN, Infinity and long integers by default; the plan
+    # reader's fast parser refuses them, and the message still names the key.
+    sc, plan = safe
+    plan = copy.deepcopy(plan)
+    plan["objects"][0]["samples"]["v"][1] = value
+    write_toml(tmp_path / "s.toml", sc)
+    (tmp_path / "p.json").write_text(json.dumps(plan))
+    assert main(["verify", str(tmp_path / "s.toml"), str(tmp_path / "p.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "key 'samples.v': must be a non-empty list of finite numbers" in err
+
+
+def test_json_nested_too_deep_says_so(safe, tmp_path, capsys):
+    write_toml(tmp_path / "s.toml", safe[0])
+    (tmp_path / "p.json").write_text("[" * 100_000 + "]" * 100_000)
+    assert main(["verify", str(tmp_path / "s.toml"), str(tmp_path / "p.json")]) == 2
+    assert capsys.readouterr().err.endswith("p.json: invalid plan file: nested too deep\n")
+
+
+def test_reading_a_plan_never_reserves_the_size_limit(safe, tmp_path):
+    # read(n) reserves n bytes: under an address-space limit below the 2 GiB a plan file
+    # may have, a small plan must still load.
+    plan_file = tmp_path / "p.json"
+    plan_file.write_text(json.dumps(safe[1]))
+    script = ("import resource, sys; resource.setrlimit(resource.RLIMIT_AS, (3 << 29, 3 << 29));"
+              "from tigrid.model.plan import load_plan, MAX_PLAN_BYTES;"
+              "assert MAX_PLAN_BYTES >= 2 << 30;"
+              "print(len(load_plan(sys.argv[1]).objects))")
+    done = subprocess.run([sys.executable, "-c", script, str(plan_file)], capture_output=True,
+                          text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(len(safe[1]["objects"]))
 
 
 # --------------------------------------------------------------------- verify vs the judge

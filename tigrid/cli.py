@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "planning now")
     _add_param_option(report)
     _add_runtime_options(report)
-    _add_processes_option(report)
+    _add_processes_option(report, "; a fleet's figures are rendered in as many")
     report.set_defaults(func=_cmd_report)
 
     export = sub.add_parser("export", help="write a plan's samples as CSV or JSON rows")
@@ -385,11 +385,11 @@ def _load(args: argparse.Namespace) -> Scenario:
     return scenario
 
 
-def _add_processes_option(parser: argparse.ArgumentParser) -> None:
+def _add_processes_option(parser: argparse.ArgumentParser, also: str = "") -> None:
     parser.add_argument("--processes", type=_positive_int, default=1,
                         help="plan robots that cannot depend on each other in this many "
                              "worker processes, one Taichi thread each (default: 1, in "
-                             "this process)")
+                             f"this process){also}")
 
 
 def _add_runtime_options(parser: argparse.ArgumentParser) -> None:
@@ -424,7 +424,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     result.write(args.output)
     _warn_fallback()
     if args.json:
-        print(result.to_json())
+        sys.stdout.write(result.to_json())
     else:
         _print_plan(result, [("plan", args.output)])
     return EXIT_INFEASIBLE if result.infeasible else 0
@@ -516,7 +516,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     result = pipeline.run(scenario, plan_file=args.plan, processes=args.processes)
     _warn_fallback()
     shown = result.plan
-    path = build_report(result, out_dir)
+    path = build_report(result, out_dir, processes=args.processes)
     written = [("report", path)]
     if not args.plan:
         shown.write(path.parent / "plan.json")
@@ -534,29 +534,32 @@ def report_slug(name: str) -> str:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
+    from tigrid.model.export import export_chunks
     from tigrid.model.plan import load_plan
 
     plan = load_plan(args.plan)
     if args.output:
         check_writable(args.output)
-    table = plan.samples_table()
-    if args.format == "csv":
-        text = table.to_csv(index=False, lineterminator="\n")
-    else:
-        units = plan.units.columns()
-        head = {"scenario": plan.scenario, "units": plan.units.to_dict(),
-                "columns": {key: units[key] for key in table.columns if key in units}}
-        # One row per line: a diff or a line-oriented reader sees one sample per line.
-        rows = ",\n".join(json.dumps(row, allow_nan=False)
-                          for row in table.to_dict(orient="records"))
-        text = json.dumps(head)[:-1] + ', "rows": [\n' + rows + "\n]}\n"
+    chunks = export_chunks(plan, args.format)
     if args.output:
-        write_atomic(args.output, text)
-        print(f"{len(table)} samples of {len(plan.objects)} objects written to {args.output}",
+        write_atomic(args.output, chunks)
+        rows = sum(len(obj.samples) for obj in plan.objects)
+        print(f"{rows} samples of {len(plan.objects)} objects written to {args.output}",
               file=sys.stderr)
     else:
-        sys.stdout.write(text)
+        _write_stdout(chunks)
     return 0
+
+
+def _write_stdout(chunks) -> None:
+    """UTF-8 ``chunks`` to standard output: its byte stream when it has one."""
+    stream = getattr(sys.stdout, "buffer", None)
+    if stream is None:  # e.g. redirected to a StringIO
+        sys.stdout.writelines(chunk.decode() for chunk in chunks)
+        return
+    sys.stdout.flush()
+    stream.writelines(chunks)
+    stream.flush()
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:

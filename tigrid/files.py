@@ -5,12 +5,14 @@ from __future__ import annotations
 import os
 import stat
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 
-def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
-    """Write ``text`` (UTF-8) or bytes to ``path`` through a temporary file beside it and a
-    rename.
+def write_atomic(path: str | os.PathLike, text: str | bytes | Iterable[bytes]) -> None:
+    """Write ``text`` (UTF-8), bytes or an iterable of bytes chunks (written as they come,
+    so that the whole never needs to be in memory) to ``path`` through a temporary file
+    beside it and a rename.
 
     A reader sees the old file or the whole new one, never a part; on any error the
     temporary file is removed and ``path`` is left as it was. The file gets the usual
@@ -21,7 +23,12 @@ def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(text if isinstance(text, bytes) else text.encode("utf-8"))
+            if isinstance(text, str):
+                handle.write(text.encode("utf-8"))
+            elif isinstance(text, bytes):
+                handle.write(text)
+            else:
+                handle.writelines(text)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -86,11 +93,27 @@ def read_limited(path: str | os.PathLike, limit: int) -> bytes:
     mode = os.stat(path).st_mode
     if not stat.S_ISREG(mode):
         raise OSError(f"not a regular file ({_kind(mode)})")
+    too_large = OSError(f"larger than the limit of {limit / 2**20:g} MiB for this kind of "
+                        f"file")
     with open(path, "rb") as handle:
-        data = handle.read(limit + 1)
+        size = os.fstat(handle.fileno()).st_size
+        if size > limit:
+            raise too_large
+        # read(n) reserves n bytes first: ask for the size (and one more, to see the file
+        # grow), then for whatever it grew by, never for the whole limit at once.
+        data = handle.read(size + 1)
+        while len(data) <= limit:
+            more = handle.read(min(_CHUNK, limit + 1 - len(data)))
+            if not more:
+                break
+            data += more
     if len(data) > limit:
-        raise OSError(f"larger than the limit of {limit / 2**20:g} MiB for this kind of file")
+        raise too_large
     return data
+
+
+# Bytes read at a time from a file that grows while it is read.
+_CHUNK = 1 << 24
 
 
 def check_output_dir(path: str | os.PathLike, names: tuple[str, ...]) -> None:

@@ -55,7 +55,7 @@ SAMPLE_RTOL = 1e-6
 # constant acceleration or jerk from one sample to the next) within this much relative
 # rounding of the step itself, 64 units of double rounding: SAMPLE_EPS * (the sum of the
 # magnitudes of the step's terms, and of its times times the rates they multiply); see
-# check.verify.step_tolerance. Plan files carry full double precision (json.dumps does);
+# check.verify.step_tolerance. Plan files carry full double precision (tigrid writes it);
 # what a step's own arithmetic cannot explain is a jump, never noise. The planner's own
 # samples stay within one unit.
 SAMPLE_EPS = 64 * 2.220446049250313e-16

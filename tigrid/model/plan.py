@@ -14,19 +14,18 @@ import difflib
 import json
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
+import orjson
 
 from tigrid.errors import PlanFileError
 from tigrid.files import read_text, write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
 from tigrid.units import LENGTHS, Units
-
-if TYPE_CHECKING:  # pandas is imported where a table is made: planning needs none
-    import pandas as pd
 
 # The plan file's settings that describe the runtime, not the planning (tigrid.runtime).
 RUNTIME_KEYS = ("arch", "backend", "threads", "requested_arch")
@@ -84,6 +83,25 @@ class Samples:
         """The plan file's ``samples``: one list per key."""
         return {key: getattr(self, key).tolist() for key in self.KEYS
                 if getattr(self, key) is not None}
+
+    def json_lists(self, where: str) -> Iterator[tuple[str, bytes]]:
+        """Each key's list as JSON text (orjson: for each number the shortest text that
+        reads back as the same double, ten times as fast as ``json.dumps``).
+
+        Raises
+        ------
+        ValueError
+            A value is not finite (JSON has no NaN or infinity; ``where`` names the
+            object in the message).
+        """
+        for key in self.KEYS:
+            values = getattr(self, key)
+            if values is None:
+                continue
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            if not np.all(np.isfinite(values)):
+                raise ValueError(f"{where}: samples.{key} is not finite")
+            yield key, orjson.dumps(values, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 @dataclass(frozen=True)
@@ -184,6 +202,18 @@ class ObjectPlan:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready form of formats.md, with the derived metrics."""
+        return {**self._header(), "samples": self.samples.to_dict()}
+
+    def json_bytes(self) -> bytes:
+        """This object's entry of the plan file (UTF-8): its keys on one line, then one
+        line per sample list."""
+        header = json.dumps(self._header(), allow_nan=False).encode()
+        lists = b",\n   ".join(b'"%s": %s' % (key.encode(), text)
+                                for key, text in self.samples.json_lists(repr(self.name)))
+        return header[:-1] + b',\n   "samples": {' + lists + b"}}"
+
+    def _header(self) -> dict[str, Any]:
+        """Every key of the plan file's entry but ``samples``."""
         return {
             "name": self.name,
             "controllable": self.controllable,
@@ -199,7 +229,6 @@ class ObjectPlan:
             **({} if self.grid is None else {
                 "grid": {"ds": self.grid.ds, "horizon": self.grid.horizon},
                 "legs": [grid.to_dict() for grid in self.leg_grids]}),
-            "samples": self.samples.to_dict(),
         }
 
 
@@ -238,19 +267,6 @@ class Plan:
         """The plan file's ``settings``: the planning settings and the runtime's."""
         return {**(self.settings.to_dict() if self.settings else {}), **self.runtime}
 
-    def samples_table(self) -> pd.DataFrame:
-        """One row per sample per object: ``object`` and the samples' columns (a column a
-        plan file lacks, such as ``heading``, is left out)."""
-        import pandas as pd
-
-        keys = [key for key in Samples.KEYS
-                if all(getattr(obj.samples, key, None) is not None for obj in self.objects)]
-        frames = [pd.DataFrame({"object": obj.name,
-                                **{key: getattr(obj.samples, key) for key in keys}})
-                  for obj in self.objects]
-        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
-            columns=["object", *keys])
-
     def to_dict(self) -> dict[str, Any]:
         """The JSON-ready form of formats.md."""
         return {
@@ -263,12 +279,27 @@ class Plan:
         }
 
     def to_json(self) -> str:
-        """The plan file's text."""
-        return json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        """The plan file's text (:meth:`json_chunks` joined)."""
+        return b"".join(self.json_chunks()).decode()
+
+    def json_chunks(self) -> Iterator[bytes]:
+        """The plan file's text in pieces, one per object: the small keys indented, each
+        sample list on one line of its own (a fleet's plan is millions of numbers: one
+        per line, as an indenting encoder writes them, made the dense 128-robot fleet's
+        plan 0.87 GB, written in 50 s; this way it is 0.55 GB, written in about 2 s)."""
+        head = json.dumps({"scenario": self.scenario, "tigrid_version": self.tigrid_version,
+                           "units": self.units.to_dict(), "settings": self.settings_dict()},
+                          indent=1, allow_nan=False).encode()
+        yield head[:-2] + b',\n "objects": ['
+        for n, obj in enumerate(self.objects):
+            yield (b"\n  " if n == 0 else b",\n  ") + obj.json_bytes()
+        yield b'\n ],\n "timings": ' + json.dumps(self.timings, allow_nan=False).encode() \
+            + b"\n}\n"
 
     def write(self, path: str | os.PathLike) -> None:
-        """Write the plan file atomically (see :func:`tigrid.files.write_atomic`)."""
-        write_atomic(path, self.to_json())
+        """Write the plan file atomically (see :func:`tigrid.files.write_atomic`), one
+        object at a time: the whole text is never held in memory."""
+        write_atomic(path, self.json_chunks())
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>") -> Plan:
@@ -309,6 +340,11 @@ def load_plan(path: str | os.PathLike) -> Plan:
     """Read a plan file written by ``tigrid plan`` (or by anything that follows formats.md).
 
     Files larger than :data:`MAX_PLAN_BYTES` and JSON nested too deep to parse are refused.
+    The JSON is parsed by orjson (the dense 128-robot fleet's 0.55 GB plan: 5.5 s, against
+    17 s with the standard library's parser; the same doubles). A file orjson refuses is
+    parsed again by the standard library, which reads what it writes by default (``NaN``,
+    ``Infinity``, integers of any length), so that such a value is refused by the key that
+    holds it, and anything else with the standard library's message.
     """
     source = str(path)
     try:
@@ -316,7 +352,17 @@ def load_plan(path: str | os.PathLike) -> Plan:
     except ValueError as exc:
         raise PlanFileError(f"{source}: {exc}") from None
     try:
-        data = json.loads(text)
+        data = orjson.loads(text)
+    except orjson.JSONDecodeError:
+        data = _loads_for_message(text, source)
+    del text  # up to MAX_PLAN_BYTES, no longer needed
+    return Plan.from_dict(data, source)
+
+
+def _loads_for_message(text: str, source: str) -> Any:
+    """``text`` parsed by the standard library; its failure as a one-line PlanFileError."""
+    try:
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise PlanFileError(
             f"{source}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
@@ -325,11 +371,13 @@ def load_plan(path: str | os.PathLike) -> Plan:
         raise PlanFileError(f"{source}: invalid plan file: nested too deep") from None
     except ValueError as exc:  # e.g. an integer with more digits than Python converts
         raise PlanFileError(f"{source}: invalid JSON: {exc}") from None
-    return Plan.from_dict(data, source)
 
 
-# A plan file holds a few numbers per sample; this is millions of samples.
-MAX_PLAN_BYTES = 256 << 20
+# A plan file holds eight numbers per sample, about 10 bytes each as tigrid writes them:
+# this is some 25 million samples (the dense 128-robot fleet of ``tigrid bench plan`` has
+# 6.7 million at sample_dt 0.01 s, 0.55 GB). Reading one takes about seven times its size
+# in memory (Python's floats while it is parsed).
+MAX_PLAN_BYTES = 2 << 30
 _TOP_KEYS = ("scenario", "tigrid_version", "units", "settings", "objects", "timings")
 _OBJECT_KEYS = ("name", "controllable", "priority", "status", "reason", "desired_arrival",
                 "arrival", "min_clearance", "delay", "max_abs_a", "speed_deviation", "grid",
@@ -407,9 +455,10 @@ def _object_from_dict(data: Any, source: str, index: int) -> ObjectPlan:
 def _known(table: dict, allowed: tuple[str, ...], source: str, where: str,
            prefix: str = "") -> None:
     for key in table:
-        close = difflib.get_close_matches(str(key), allowed, n=1)
-        hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
-        _require(key in allowed, source, where, f"key '{prefix}{key}': unknown key{hint}")
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
+            _require(False, source, where, f"key '{prefix}{key}': unknown key{hint}")
 
 
 def _is_number(value: Any) -> bool:
@@ -440,7 +489,7 @@ def _table(value: Any, source: str, key: str, valid, what: str) -> dict[str, Any
 def _numbers(values: Any, source: str, where: str, key: str) -> np.ndarray:
     """A non-empty JSON list of finite numbers as a float array."""
     _require(isinstance(values, list) and len(values) > 0
-             and all(type(x) in (int, float) for x in values), source, where,
+             and set(map(type, values)) <= {int, float}, source, where,
              f"key '{key}': must be a non-empty list of numbers")
     try:
         array = np.array(values, dtype=float)

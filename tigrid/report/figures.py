@@ -35,6 +35,10 @@ if TYPE_CHECKING:
 _RC = {"svg.hashsalt": "tigrid", "svg.fonttype": "path", "font.size": 9}
 _DPI = 72  # the SVG backend writes points; at 72 dpi display pixels are SVG user units
 _WIDTH = 14.0  # inches: the page's 1008 px text width at 72 dpi, so text is never scaled down
+# A fleet's figures name at most this many other objects each (the legend of a 128-robot
+# fleet's STG would list 256 regions, and its clearance figure draw 383 curves); the rest
+# are drawn unnamed: their regions in their colours, their clearances as one lower envelope.
+NAMED = 8
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
            "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
@@ -84,7 +88,8 @@ class AxesMap:
 
 
 def _axes_map(fig: Figure, ax) -> AxesMap:
-    fig.canvas.draw()
+    # After the layout (tight_layout) the transforms are final: no draw is needed (one
+    # Agg draw was a quarter of an STG figure's time).
     height = fig.get_figheight() * _DPI
     (px0, py0), (px1, py1) = ax.transData.transform([(0.0, 0.0), (1.0, 1.0)])
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
@@ -187,19 +192,25 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
 
     owner = np.asarray(stg.owner)
     forbidden = np.asarray(stg.forbidden, bool)
+    names = stg.obstacle_names
+    # One colour per owner (blocking ones stronger), grey for a cell without one.
+    palette = np.array([to_rgba(obstacle_colours.get(name, "grey"),
+                                0.9 if name in view.blocking else 0.45) for name in names]
+                       + [to_rgba("grey", 0.5)])
+    cells = np.where((owner >= 0) & (owner < len(names)), owner, len(names))[forbidden]
     rgba = np.ones(forbidden.shape + (4,))
-    handles = []
-    for k, name in enumerate(stg.obstacle_names):
-        cells = forbidden & (owner == k)
-        if not cells.any():
-            continue
-        blocking = name in view.blocking
-        rgba[cells] = to_rgba(obstacle_colours.get(name, "grey"), 0.9 if blocking else 0.45)
-        handles.append(Patch(
-            color=obstacle_colours.get(name, "grey"), alpha=0.6,
-            label=f"forbidden: {name}" + (" (blocks)" if blocking else "")))
-    unowned = forbidden & ~np.isin(owner, np.arange(len(stg.obstacle_names)))
-    rgba[unowned] = to_rgba("grey", 0.5)
+    rgba[forbidden] = palette[cells]
+    owners = [int(k) for k in np.unique(cells) if k < len(names)]
+    # The legend picks the blocking objects first, then the others in scenario order, and
+    # lists those it picked in scenario order.
+    named = sorted(sorted(owners, key=lambda k: names[k] not in view.blocking)[:NAMED])
+    handles = [Patch(color=obstacle_colours.get(names[k], "grey"), alpha=0.6,
+                     label=f"forbidden: {names[k]}"
+                     + (" (blocks)" if names[k] in view.blocking else ""))
+               for k in named]
+    if len(owners) > len(named):
+        handles.append(Patch(color="0.6", alpha=0.6, label=f"forbidden regions of "
+                             f"{len(owners) - len(named)} more objects"))
     # Each element gets an SVG id (gid), so tests can tell what a figure holds.
     ax.imshow(rgba, origin="lower", extent=extent, aspect="auto",
               interpolation="nearest").set_gid("stg-forbidden")
@@ -251,8 +262,9 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
         lo = np.clip(lo, extent[2], extent[3])
         hi = np.clip(hi, extent[2], extent[3])
         ok = lo <= hi
-        ax.fill_between(ct, np.where(ok, lo, np.nan), np.where(ok, hi, np.nan), step="mid",
-                        color=view.colour, alpha=0.12, lw=0, gid="stg-corridor",
+        lo, hi = np.where(ok, lo, np.nan), np.where(ok, hi, np.nan)
+        edges, (lo, hi) = column_steps(np.asarray(ct, float), dt, lo, hi)
+        ax.fill_between(edges, lo, hi, color=view.colour, alpha=0.12, lw=0, gid="stg-corridor",
                         label="corridor (free run around the traced path)")
     if view.traced is not None and len(view.traced):
         tr = np.asarray(view.traced, float)
@@ -284,6 +296,22 @@ def stg_figure(view: StgView, obstacle_colours: dict[str, str]) -> tuple[str, Ax
     fig.tight_layout()
     amap = _axes_map(fig, ax)
     return to_data_uri(fig), amap
+
+
+def column_steps(centres: np.ndarray, width: float, *values: np.ndarray
+                 ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """Values per grid column as the corners of a drawing of steps: one step where any of
+    them changes (NaN equal to NaN), two corners each, at its first column's left edge and
+    its last column's right edge, so that a stretch of NaN columns cuts the drawing exactly
+    there. A column like the one before adds nothing (a long leg's corridor drawn per column
+    was 80 kB of SVG)."""
+    stacked = np.stack(values)
+    same = (stacked[:, 1:] == stacked[:, :-1]) | (np.isnan(stacked[:, 1:])
+                                                 & np.isnan(stacked[:, :-1]))
+    steps = np.flatnonzero(np.concatenate([[True], ~same.all(axis=0)]))
+    edges = np.append(centres[steps] - width / 2, centres[-1] + width / 2)
+    corners = np.column_stack([edges[:-1], edges[1:]]).ravel()
+    return corners, tuple(np.repeat(v[steps], 2) for v in values)
 
 
 def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float | None,
@@ -354,12 +382,28 @@ def motion_figure(samples: Samples, v0: float, v_min: float | None, v_max: float
 def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]], *,
                      units: Units, closest: Closest | None = None) -> str:
     """Clearance (distance − (R_i + R_j)) over time against zero, one curve per object,
-    with the point of minimum clearance annotated."""
+    with the point of minimum clearance annotated.
+
+    The :data:`NAMED` objects that come closest get a curve each (``closest.other`` always
+    among them); beyond them the others are one grey curve, their lowest clearance at each
+    instant (``curves`` must then share their times).
+    """
     length = units.length
     fig = new_figure(_WIDTH, 3.4)
     ax = fig.add_subplot(1, 1, 1)
+    # Nearest first (the exact closest approach's object first of all: the curves are
+    # sampled, and could miss its minimum).
+    nearest = sorted(curves, key=lambda curve: (closest is None or curve[0] != closest.other,
+                                                np.nanmin(curve[2])))
+    named = {curve[0] for curve in nearest[:NAMED]}
     for name, t, c, col in curves:
-        ax.plot(t, c, lw=1.2, color=col, label=name, gid=f"clearance-{name}")
+        if name in named:
+            ax.plot(t, c, lw=1.2, color=col, label=name, gid=f"clearance-{name}")
+    rest = nearest[NAMED:]
+    if rest:
+        lowest = np.fmin.reduce([c for _, _, c, _ in rest])
+        ax.plot(rest[0][1], lowest, lw=1.0, color="0.55",
+                label=f"lowest of the {len(rest)} other objects", gid="clearance-others")
     ax.axhline(0.0, color="k", lw=1.2, label="zero (contact)", gid="clearance-zero")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(f"clearance [{length}]")

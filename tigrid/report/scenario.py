@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import os
 import re
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -47,12 +49,15 @@ from tigrid.report.timeline import (
 __all__ = ["build_report", "collect", "render"]
 
 
-def build_report(result: Run, out_dir: str | os.PathLike) -> Path:
+def build_report(result: Run, out_dir: str | os.PathLike, processes: int = 1) -> Path:
     """Write ``out_dir/index.html`` for ``result`` and return its path.
 
     ``out_dir`` is created if missing; only ``index.html`` is written in it (atomically).
+    ``processes`` > 1 renders a fleet's figures in that many spawned worker processes (the
+    same page: each figure is a function of its data alone); as with any spawned worker, a
+    script that calls it so needs the ``if __name__ == "__main__":`` guard.
     """
-    html = render(collect(result))
+    html = render(collect(result, processes))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     target = out / "index.html"
@@ -75,8 +80,9 @@ class _Section:
     collision: str | None = None
 
 
-def collect(result: Run) -> dict[str, Any]:
-    """Everything the template shows, as one dict (figures already rendered)."""
+def collect(result: Run, processes: int = 1) -> dict[str, Any]:
+    """Everything the template shows, as one dict (figures already rendered, in
+    ``processes`` worker processes when there are enough of them: :func:`_render`)."""
     started = time.perf_counter()
     scenario, plan, reference = result.scenario, result.plan, result.reference
     units = scenario.units
@@ -96,7 +102,7 @@ def collect(result: Run) -> dict[str, Any]:
     closest = list(result.closest.values())
     collisions = _collisions(result)
 
-    sections, markers = [], []
+    sections, jobs = [], []
     for spec in scenario.controllable():
         shown = plan.object(spec.name)
         section = _Section(spec.name, _anchor(spec.name), shown.status, shown.reason,
@@ -104,25 +110,31 @@ def collect(result: Run) -> dict[str, Any]:
         ref_obj = reference.object(spec.name) if reference is not None else None
         for leg_index, view in enumerate(_stg_views(result, spec, shown, ref_obj,
                                                     colours[spec.name])):
-            uri, amap = figures.stg_figure(view, colours)
-            marker_id = f"stg-marker-{section.anchor}-{leg_index}"
-            section.stgs.append({"uri": uri, "title": view.title, "map": amap,
-                                 "marker_id": marker_id, "colour": colours[spec.name]})
-            markers.append({"id": marker_id, "object": names.index(spec.name),
-                            "map": amap.to_dict()})
+            jobs.append((figures.stg_figure, (view, colours), {}))
+            section.stgs.append({"title": view.title, "colour": colours[spec.name],
+                                 "marker_id": f"stg-marker-{section.anchor}-{leg_index}"})
         changed = section.changed is not None and section.changed.changed
         ends = tuple(r.actual for r in result.subtasks
                      if r.object == spec.name and math.isfinite(r.actual))
-        section.motion_uri = figures.motion_figure(
-            shown.samples, spec.speed, spec.v_min, spec.v_max, spec.a_max,
-            reference=ref_obj.samples if (ref_obj is not None and changed) else None,
-            colour=colours[spec.name], units=units, subtask_ends=ends, j_max=spec.j_max,
-            profile=plan.settings.profile.value if plan.settings is not None else None)
-        near = result.closest.get(spec.name)
-        section.clearance_uri = figures.clearance_figure(
-            _clearance_curves(scenario, spec, motions, colours), units=units,
-            closest=near)
+        jobs.append((figures.motion_figure, (
+            shown.samples, spec.speed, spec.v_min, spec.v_max, spec.a_max), {
+            "reference": ref_obj.samples if (ref_obj is not None and changed) else None,
+            "colour": colours[spec.name], "units": units, "subtask_ends": ends,
+            "j_max": spec.j_max,
+            "profile": plan.settings.profile.value if plan.settings is not None else None}))
+        jobs.append((figures.clearance_figure, (
+            _clearance_curves(scenario, spec, motions, colours),), {
+            "units": units, "closest": result.closest.get(spec.name)}))
         sections.append(section)
+    rendered = iter(_render(jobs, processes))
+    markers = []
+    for section in sections:
+        for stg in section.stgs:
+            stg["uri"], stg["map"] = next(rendered)
+            markers.append({"id": stg["marker_id"], "object": names.index(section.name),
+                            "map": stg["map"].to_dict()})
+        section.motion_uri = next(rendered)
+        section.clearance_uri = next(rendered)
 
     checked = [obj for obj in plan.objects if obj.status in (Status.PLANNED, Status.UNCHANGED)]
     context = {
@@ -169,6 +181,27 @@ def render(context: dict[str, Any]) -> str:
 
 
 # -- the data --------------------------------------------------------------------------
+
+
+# Figures per worker below which rendering in worker processes costs more than it saves
+# (a worker's start, a spawn and matplotlib's import, takes about a second; a fleet robot's
+# three figures, about one).
+_FIGURES_PER_WORKER = 12
+
+
+def _render(jobs: list[tuple[Callable, tuple, dict]], processes: int) -> list:
+    """Each job's figure, ``(function, args, kwargs)``, in order; in ``processes`` spawned
+    worker processes (no Taichi thread is forked) when each would get enough of them."""
+    if processes <= 1 or len(jobs) < _FIGURES_PER_WORKER * processes:
+        return [_draw(job) for job in jobs]
+    with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")
+                             ) as pool:
+        return list(pool.map(_draw, jobs, chunksize=max(1, len(jobs) // (4 * processes))))
+
+
+def _draw(job: tuple[Callable, tuple, dict]):
+    function, args, kwargs = job
+    return function(*args, **kwargs)
 
 
 def _conflict_marks(conflicts) -> list[ConflictMark]:
@@ -251,11 +284,12 @@ def _clearance_curves(scenario: Scenario, spec, motions, colours) -> list:
     """Clearance of ``spec`` against each object it must avoid, while both are present."""
     me = motions[spec.name]
     t = np.linspace(me.t_start, me.t_end, 800)
+    where, present = me.position(t), me.present(t)
     curves = []
     for other in scenario.avoided_by(spec):
         m = motions[other.name]
-        d = np.hypot(*(me.position(t) - m.position(t)).T) - (spec.radius + other.radius)
-        c = np.where(me.present(t) & m.present(t), d, np.nan)
+        d = np.hypot(*(where - m.position(t)).T) - (spec.radius + other.radius)
+        c = np.where(present & m.present(t), d, np.nan)
         if np.isfinite(c).any():
             curves.append((other.name, t, c, colours[other.name]))
     return curves
