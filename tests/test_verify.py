@@ -364,6 +364,14 @@ def test_json_nested_too_deep_says_so(safe, tmp_path, capsys):
     assert capsys.readouterr().err.endswith("p.json: invalid plan file: nested too deep\n")
 
 
+def test_a_plan_file_that_is_not_utf8_says_so(safe, tmp_path, capsys):
+    write_toml(tmp_path / "s.toml", safe[0])
+    (tmp_path / "p.json").write_bytes(b'{"scenario": "\xff"}')
+    assert main(["verify", str(tmp_path / "s.toml"), str(tmp_path / "p.json")]) == 2
+    assert capsys.readouterr().err.endswith(
+        "p.json: not UTF-8 text (invalid start byte at byte 14)\n")
+
+
 def test_reading_a_plan_never_reserves_the_size_limit(safe, tmp_path):
     # read(n) reserves n bytes: under an address-space limit below the 2 GiB a plan file
     # may have, a small plan must still load.

@@ -66,7 +66,7 @@ def check_writable(path: str | os.PathLike) -> None:
 
 
 def read_text(path: str | os.PathLike, limit: int, what: str) -> str:
-    """The UTF-8 text of the input file at ``path`` (:func:`read_limited`).
+    """The UTF-8 text of the input file at ``path`` (:func:`read_bytes`, :func:`utf8`).
 
     Raises
     ------
@@ -75,10 +75,22 @@ def read_text(path: str | os.PathLike, limit: int, what: str) -> str:
         be read as ``what`` (missing, not a regular file, over ``limit`` bytes) or is not
         UTF-8.
     """
+    return utf8(read_bytes(path, limit, what))
+
+
+def read_bytes(path: str | os.PathLike, limit: int, what: str) -> bytes:
+    """The bytes of the input file at ``path`` (:func:`read_limited`); a one-line
+    ``ValueError`` without the file name when it cannot be read as ``what``."""
     try:
-        return read_limited(path, limit).decode("utf-8")
+        return read_limited(path, limit)
     except OSError as exc:
         raise ValueError(f"cannot read {what}: {exc.strerror or exc}") from None
+
+
+def utf8(data: bytes) -> str:
+    """``data`` decoded as UTF-8; a one-line ``ValueError`` where it is not."""
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ValueError(f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
 

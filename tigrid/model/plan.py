@@ -23,7 +23,7 @@ import numpy as np
 import orjson
 
 from tigrid.errors import PlanFileError
-from tigrid.files import read_text, write_atomic
+from tigrid.files import read_bytes, utf8, write_atomic
 from tigrid.model.settings import ObjectGrid, Settings, Solver
 from tigrid.units import LENGTHS, Units
 
@@ -348,19 +348,23 @@ def load_plan(path: str | os.PathLike) -> Plan:
     """
     source = str(path)
     try:
-        text = read_text(path, MAX_PLAN_BYTES, "plan file")
+        raw = read_bytes(path, MAX_PLAN_BYTES, "plan file")
     except ValueError as exc:
         raise PlanFileError(f"{source}: {exc}") from None
     try:
-        data = orjson.loads(text)
+        data = orjson.loads(raw)  # UTF-8 bytes: no decoded copy of the whole file
     except orjson.JSONDecodeError:
-        data = _loads_for_message(text, source)
-    del text  # up to MAX_PLAN_BYTES, no longer needed
+        data = _loads_for_message(raw, source)
+    del raw  # up to MAX_PLAN_BYTES, no longer needed
     return Plan.from_dict(data, source)
 
 
-def _loads_for_message(text: str, source: str) -> Any:
-    """``text`` parsed by the standard library; its failure as a one-line PlanFileError."""
+def _loads_for_message(raw: bytes, source: str) -> Any:
+    """``raw`` parsed by the standard library; its failure as a one-line PlanFileError."""
+    try:
+        text = utf8(raw)
+    except ValueError as exc:
+        raise PlanFileError(f"{source}: {exc}") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
