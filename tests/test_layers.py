@@ -18,7 +18,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "tigrid"
 # Bottom to top. A module's layer is the first entry that its dotted name starts with.
 LAYERS = [
     ("base", ("tigrid._version", "tigrid.errors", "tigrid.files", "tigrid.tolerances",
-              "tigrid.units", "tigrid.runtime")),
+              "tigrid.units", "tigrid.runtime", "tigrid._affinity")),
     ("model", ("tigrid.model",)),
     ("check", ("tigrid.check",)),
     ("planning", ("tigrid.planning",)),

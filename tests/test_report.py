@@ -114,7 +114,7 @@ def test_each_controllable_object_has_stg_motion_and_clearance(paper_report):
                 "motion-a_max"} <= ids_in(motion)
         clearance = ids_in(svg_of(section.find("img", alt=f"{spec.name}: clearance over time")))
         assert "clearance-zero" in clearance
-        assert {f"clearance-{o.name}" for o in scenario.avoided_by(spec)} & clearance
+        assert {f"clearance-object-{o.name}" for o in scenario.avoided_by(spec)} & clearance
 
 
 def test_stg_marker_map_matches_the_axes(paper_report):

@@ -18,6 +18,7 @@ import tigrid
 from tigrid.check.verify import object_motion
 from tigrid.report import figures
 from tigrid.report.scenario import build_report
+from tigrid.units import Units
 
 SVG = "{http://www.w3.org/2000/svg}"
 NUMBER = re.compile(r"^−?\d+\.\d{2}$")
@@ -285,8 +286,8 @@ def test_a_fleets_figures_name_the_nearest_objects_and_sum_up_the_rest(fleet_run
         avoided = scenario.avoided_by(spec)
         assert len(avoided) > figures.NAMED
         clearance = _tree(section.find("img", alt=f"{spec.name}: clearance over time"))
-        named = {n.get("id").removeprefix("clearance-") for n in _by_id(clearance, "clearance-")
-                 } - {"zero", "min", "others"}
+        named = {n.get("id").removeprefix("clearance-object-")
+                 for n in _by_id(clearance, "clearance-object-")}
         assert len(named) == figures.NAMED
         # The named ones are the nearest (sampled as the figure samples them), and always
         # the object of the exact closest approach.
@@ -356,3 +357,48 @@ def test_figures_rendered_in_worker_processes_are_the_same(fleet_run, monkeypatc
         assert a.motion_uri == b.motion_uri and a.clearance_uri == b.clearance_uri
         assert [(s["uri"], s["map"]) for s in a.stgs] == [(s["uri"], s["map"]) for s in b.stgs]
     assert alone["timeline"] == shared["timeline"]
+
+
+def _figure_tree(uri: str) -> ET.Element:
+    text = base64.b64decode(uri.split(",", 1)[1]).decode("utf-8")
+    return ET.fromstring(text, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+
+
+def test_object_curves_keep_their_own_ids_whatever_the_objects_are_called():
+    # Objects may be called what the figure calls its own lines ("zero", "min", "others").
+    t = np.linspace(0.0, 10.0, 50)
+    names = ["others", "zero", "min"] + [f"o{k}" for k in range(figures.NAMED + 2)]
+    curves = [(name, t, np.full(t.size, 1.0 + k), figures.colour(k))
+              for k, name in enumerate(names)]
+    tree = _figure_tree(figures.clearance_figure(curves, units=Units()))
+    ids = [n.get("id") for n in tree.iter() if (n.get("id") or "").startswith("clearance-")]
+    assert len(ids) == len(set(ids))
+    assert {i.removeprefix("clearance-object-") for i in ids
+            if i.startswith("clearance-object-")} == set(names[:figures.NAMED])
+    assert {"clearance-zero", "clearance-others"} <= set(ids)
+    assert f"lowest of the {len(names) - figures.NAMED} other objects" in _texts(tree)
+
+
+def test_the_stg_legend_names_blocking_objects_beyond_the_first_ones():
+    from tigrid.planning.stg import STG
+
+    n_s, n_t, owners = 40, 60, figures.NAMED + 4
+    owner = np.full((n_s, n_t), -1, np.int16)
+    for k in range(owners):  # one stripe of cells per obstacle
+        owner[2 + 3 * k % (n_s - 2), 5 * k % n_t: 5 * k % n_t + 4] = k
+    names = tuple(f"obstacle{k}" for k in range(owners))
+    stg = STG(np.arange(n_s, dtype=float), np.arange(n_t) * 0.5, 1.0, 0.5, 2.0, 0.0, 4.0,
+              owner >= 0, owner, names)
+    blocking = (names[-1], names[-3])  # the last in scenario order
+    view = figures.StgView(title="x", stg=stg, T=None, traced=None, planned=None,
+                           start=(0.0, 0.0), goal=(20.0, 39.0), v0=2.0, v_min=0.0, v_max=4.0,
+                           blocking=blocking)
+    uri, _ = figures.stg_figure(view, {name: figures.colour(k) for k, name in enumerate(names)})
+    texts = _texts(_figure_tree(uri))
+    listed = [text for text in texts if text.startswith("forbidden: ")]
+    assert len(listed) == figures.NAMED
+    # The blocking ones first, the rest in scenario order, listed in scenario order.
+    wanted = sorted([owners - 3, owners - 1] + list(range(figures.NAMED - 2)))
+    assert listed == [f"forbidden: {names[k]}" + (" (blocks)" if names[k] in blocking else "")
+                      for k in wanted]
+    assert f"forbidden regions of {owners - figures.NAMED} more objects" in texts

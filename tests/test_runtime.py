@@ -1,5 +1,10 @@
 """tigrid.runtime: the one lazy ti.init and its settings."""
 
+import json
+import os
+import subprocess
+import sys
+
 import pytest
 
 from tigrid import runtime
@@ -70,10 +75,6 @@ print(asked, mapped, kept)
 def _allocator(env: dict) -> tuple[bool, int, int]:
     """In a fresh process: whether tigrid asked glibc, the bytes mapped on their own while
     an 8 MB array lives (its third allocation), and the free bytes kept after its free."""
-    import os
-    import subprocess
-    import sys
-
     environ = {k: v for k, v in os.environ.items() if k not in runtime._MALLOC_ENV}
     out = subprocess.run([sys.executable, "-c", _MAPPED], env={**environ, **env},
                          capture_output=True, text=True, check=True).stdout.split()
@@ -89,3 +90,43 @@ def test_freed_memory_is_reused_unless_the_environment_says_otherwise():
     # free hands back (so the next one is page-faulted in again).
     asked, mapped, kept = _allocator({"MALLOC_TRIM_THRESHOLD_": "65536"})
     assert not asked and mapped >= 8 * 2**20 and kept < 4 * 2**20
+
+
+@pytest.mark.parametrize(("mode", "threads", "cores", "wanted"), [
+    ("", 2, 2, True), ("auto", 2, 2, True), ("auto", 2, 4, False), ("1", 2, 4, True),
+    ("0", 2, 2, False), ("1", 1, 2, False), ("1", 3, 2, False)])
+def test_workers_are_pinned_when_they_take_every_core_or_when_asked(
+        monkeypatch, mode, threads, cores, wanted):
+    monkeypatch.setenv("TIGRID_PIN_THREADS", mode)
+    monkeypatch.setattr(runtime, "available_cores", lambda: cores)
+    assert runtime._pin_wanted(threads) is (wanted and hasattr(os, "sched_setaffinity"))
+
+
+def test_a_bad_pin_setting_names_the_variable(monkeypatch):
+    monkeypatch.setenv("TIGRID_PIN_THREADS", "yes")
+    with pytest.raises(ValueError, match=r"TIGRID_PIN_THREADS: must be 0, 1 or auto, got 'yes'"):
+        runtime._resolve()
+
+
+_PINNED = """
+import json, os, threading
+from tigrid import runtime
+runtime.ensure_init()
+me = threading.get_native_id()
+masks = [os.sched_getaffinity(int(tid)) for tid in os.listdir("/proc/self/task")
+         if int(tid) != me]
+print(json.dumps([list(runtime.pinned()), sorted(min(m) for m in masks if len(m) == 1)]))
+"""
+
+
+@pytest.mark.skipif(runtime.available_cores() < 2 or not hasattr(os, "sched_setaffinity"),
+                    reason="pinning needs Linux and two cores")
+@pytest.mark.parametrize("mode", ["1", "0"])
+def test_each_worker_thread_gets_a_core_of_its_own(mode):
+    env = dict(os.environ, TIGRID_THREADS="2", TIGRID_PIN_THREADS=mode)
+    out = subprocess.run([sys.executable, "-c", _PINNED], env=env, capture_output=True,
+                         text=True, check=True).stdout
+    pinned, alone = json.loads(out.strip().splitlines()[-1])
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    # Pinned: two threads (Taichi's workers), one on each of the first two cores.
+    assert (pinned, alone) == ((cpus, cpus) if mode == "1" else ([], []))

@@ -6,7 +6,10 @@ Taichi is initialised lazily, once per process, the first time a kernel is neede
 ``TIGRID_THREADS``) and the defaults (``cpu``, all cores available to the process).
 Kernels are compiled in float64 and the offline cache is on, so a second process
 reuses the first one's compiled kernels. On glibc the same call asks the allocator to keep
-freed memory (:func:`keep_freed_memory`).
+freed memory (:func:`keep_freed_memory`). On Linux, when Taichi's CPU threads are as many
+as the cores the process may use, it pins each of its worker threads to a core of its own
+(``TIGRID_PIN_THREADS``: ``auto``, the default; ``1`` also with fewer threads than cores;
+``0`` never; :func:`pinned`, and :mod:`tigrid._affinity` for why).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ _MALLOC_ENV = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TOP_P
 
 _requested: dict = {"arch": None, "threads": None}
 _active: dict | None = None  # the settings ti.init ran with; None before init
+_pinned: tuple[int, ...] = ()  # the CPUs Taichi's worker threads were pinned to
 
 
 def _where(source: str | None) -> str:
@@ -97,6 +101,7 @@ def _resolve() -> dict:
     if threads is None:
         env = os.environ.get("TIGRID_THREADS", "").strip()
         threads = _check_threads(env, "TIGRID_THREADS") if env else available_cores()
+    _pin_mode()  # checked with the others
     return {"arch": arch, "threads": threads}
 
 
@@ -125,8 +130,9 @@ def keep_freed_memory() -> bool:
 
 def ensure_init() -> None:
     """Initialise Taichi once per process (idempotent), after
-    :func:`keep_freed_memory`."""
-    global _active
+    :func:`keep_freed_memory`; then pin its CPU worker threads when :func:`_pin_wanted`
+    (about 0.1 s, once)."""
+    global _active, _pinned
     if _active is not None:
         return
     wanted = _resolve()
@@ -147,6 +153,10 @@ def ensure_init() -> None:
     actual = ti.lang.impl.current_cfg().arch
     wanted["backend"] = str(actual).rsplit(".", 1)[-1]
     _active = wanted
+    if wanted["backend"] in ("x64", "arm64") and _pin_wanted(wanted["threads"]):
+        from tigrid import _affinity
+
+        _pinned = _affinity.pin_workers(wanted["threads"])
 
 
 def initialized() -> bool:
@@ -184,3 +194,29 @@ def is_cpu() -> bool:
     """Whether kernels run on the host CPU (Taichi backends x64 / arm64)."""
     ensure_init()
     return _active["backend"] in ("x64", "arm64")
+
+
+def pinned() -> tuple[int, ...]:
+    """The CPUs that Taichi's CPU worker threads were pinned to, one per worker, in order;
+    ``()`` when they were not (see :func:`ensure_init`)."""
+    return _pinned
+
+
+def _pin_mode() -> str:
+    """``TIGRID_PIN_THREADS``: ``auto`` (also when unset), ``1`` or ``0``."""
+    value = os.environ.get("TIGRID_PIN_THREADS", "").strip().lower() or "auto"
+    if value not in ("auto", "0", "1"):
+        raise ValueError(f"TIGRID_PIN_THREADS: must be 0, 1 or auto, got {value!r}")
+    return value
+
+
+def _pin_wanted(threads: int) -> bool:
+    """Whether to pin ``threads`` CPU workers: ``TIGRID_PIN_THREADS=1`` whenever there are
+    CPUs for them, ``auto`` when they are as many as the CPUs this process may use (it
+    then uses all of them, one worker each), ``0`` never; on Linux only."""
+    mode = _pin_mode()
+    cores = available_cores()
+    if mode == "0" or threads < 2 or threads > cores or not hasattr(os, "sched_setaffinity"):
+        return False
+    return mode == "1" or threads == cores
+

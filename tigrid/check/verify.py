@@ -382,10 +382,11 @@ def plan_entries(scenario: Scenario, plan: Plan) -> dict[str, ObjectPlan]:
     :func:`verify_plan`) when they do not match the scenario's objects."""
     where = plan.source
     counts = Counter(obj.name for obj in plan.objects)
+    known = {spec.name for spec in scenario.objects}
     for name, count in counts.items():
         if count > 1:
             raise PlanFileError(f"{where}: object '{name}': appears {count} times")
-        if name not in {spec.name for spec in scenario.objects}:
+        if name not in known:
             raise PlanFileError(f"{where}: object '{name}': not an object of "
                                 f"{scenario.source}")
     entries = {obj.name: obj for obj in plan.objects}

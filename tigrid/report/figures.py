@@ -398,7 +398,7 @@ def clearance_figure(curves: list[tuple[str, np.ndarray, np.ndarray, str]], *,
     named = {curve[0] for curve in nearest[:NAMED]}
     for name, t, c, col in curves:
         if name in named:
-            ax.plot(t, c, lw=1.2, color=col, label=name, gid=f"clearance-{name}")
+            ax.plot(t, c, lw=1.2, color=col, label=name, gid=f"clearance-object-{name}")
     rest = nearest[NAMED:]
     if rest:
         lowest = np.fmin.reduce([c for _, _, c, _ in rest])

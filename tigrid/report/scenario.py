@@ -31,7 +31,7 @@ import pandas as pd
 from markupsafe import Markup
 
 from tigrid._version import __version__
-from tigrid.check.verify import object_motion
+from tigrid.check.verify import plan_motions
 from tigrid.files import write_atomic
 from tigrid.model.geometry import path_of
 from tigrid.model.plan import Plan, Status
@@ -89,11 +89,9 @@ def collect(result: Run, processes: int = 1) -> dict[str, Any]:
     changes = result.differences
     violations = list(result.violations or ())
 
-    after_goal = scenario.planning.after_goal
     names = [spec.name for spec in scenario.objects]
     colours = {name: figures.colour(i) for i, name in enumerate(names)}
-    motions = {spec.name: object_motion(spec, plan.object(spec.name).samples, after_goal)
-               for spec in scenario.objects}
+    motions = plan_motions(scenario, plan)  # as the verifier and the closest approaches read it
 
     actors = [Actor(spec.name, spec.controllable, spec.radius, colours[spec.name],
                     _path_points(spec), motions[spec.name]) for spec in scenario.objects]
