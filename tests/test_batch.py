@@ -412,6 +412,33 @@ def test_a_task_put_back_alone_is_chunked_alone():
     assert (len(queue), queue.submitted) == (0, 5)
 
 
+class _Future:
+    """What ``_records`` reads of a distributed.Future."""
+
+    def __init__(self, status: str):
+        self.status = status
+
+    def cancelled(self) -> bool:
+        return self.status == "cancelled"
+
+
+def test_records_fetched_before_their_worker_died_are_kept(tmp_path):
+    # The worker that held a returned chunk's result died (the next task on it killed
+    # it): Dask set the future back to pending to compute it again, after its records
+    # had been fetched. They are the chunk's, not a fault.
+    from distributed import KilledWorker
+
+    tasks = batch.expand([_copy(tmp_path, "a"), _copy(tmp_path, "b")], [])
+    records = [batch._record(task, "tcp://w") | {"ok": True} for task in tasks]
+    assert batch._records(_Future("pending"), records, tasks) is records
+    assert batch._records(_Future("finished"), records, tasks) is records
+    # A chunk that Dask gave up on: all of it again, alone; one task alone: failed.
+    killed = (KilledWorker, KilledWorker("tigrid-plan-1", "tcp://w", 2), None)
+    assert batch._records(_Future("error"), killed, tasks) is None
+    (record,) = batch._records(_Future("error"), killed, tasks[:1])
+    assert not record["ok"] and "(KilledWorker)" in record["reason"]
+
+
 def test_a_task_reaching_a_worker_stuck_on_a_timed_out_one_does_not_plan(monkeypatch):
     # The worker's planner thread still runs the task that timed out: the next task must
     # not wait behind it (and be recorded as timed out itself); it waits for the restart

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import re
 import statistics
 from pathlib import Path
@@ -18,6 +19,7 @@ import pandas as pd
 import pytest
 from htmlpage import parse_html, svg_of
 
+from tigrid import runtime
 from tigrid.cli import main
 from tigrid.study import bench
 from tigrid.study.harness import SERIAL, Progress, build_grid, plan_cases
@@ -273,6 +275,11 @@ def test_bench_eikonal_rows_and_csv(tmp_path, capsys):
         assert (r["iterate_ms"] == "") == (r["solver"] == "skfmm")
         assert r["iterate_ms"] == "" or 0 < float(r["iterate_ms"]) <= float(r["median_ms"])
         assert (r["x_iterate_vs_1_thread"] != "") == (r["solver"] == "relax")
+    # Only a worker of two threads, when they take every core, pins them (one per core).
+    cores = ",".join(map(str, sorted(os.sched_getaffinity(0))[:2])) \
+        if runtime._pin_wanted(2) else ""
+    assert [r["pinned"] for r in rows] == ["", cores, "", ""]
+    assert ("pinned one per core (cores" in printed) == bool(cores)
     assert float(by[("relax", "1")]["x_vs_1_thread"]) == pytest.approx(1.0)
     assert float(by[("relax", "2")]["x_iterate_vs_1_thread"]) == pytest.approx(
         float(by[("relax", "1")]["iterate_ms"]) / float(by[("relax", "2")]["iterate_ms"]),

@@ -14,9 +14,7 @@ import threading
 
 import taichi as ti
 
-# Taichi 1.7 hands each CPU thread a contiguous chunk of a range-for of at least this many
-# iterations (as tigrid.planning.eikonal.relax.CHUNK).
-_CHUNK = 512
+from tigrid.runtime import CPU_CHUNK
 
 
 def _thread_cpu_ns() -> dict[int, int]:
@@ -29,40 +27,60 @@ def _thread_cpu_ns() -> dict[int, int]:
     return out
 
 
-def pin_workers(threads: int, tries: int = 20) -> tuple[int, ...]:
+def pin_workers(threads: int, tries: int = 10) -> tuple[int, ...]:
     """Pin Taichi's CPU worker threads (``threads`` of them, Taichi initialised) one to
     each of the first CPUs of this process's affinity set; returns those CPUs, in order,
     or ``()`` when the workers could not be told apart.
 
     The workers are the threads, other than this one, that run a kernel of ``threads``
-    equal parts. Since Linux may at first queue two of them on one CPU (one then runs
-    both parts), the kernel runs up to ``tries`` times until exactly ``threads`` threads
-    took part. Each run takes about 1 ms per part here.
+    equal parts, each of which waits (up to about 20 ms) until every part has started:
+    even a worker queued behind another on a busy core then takes part. A thread took part
+    when it spent at least half of what one part alone costs (timed first). The kernel runs
+    up to ``tries`` times until exactly ``threads`` threads did; each run takes about 1 ms
+    per part here, and more when it waited.
     """
     sink = ti.field(ti.f64, shape=threads)
+    started = ti.field(ti.i32, shape=())
 
     @ti.kernel
-    def parts(n: ti.i32, steps: ti.i32):
+    def parts(n: ti.i32, steps: ti.i32, patience: ti.i32):
         for k in range(n):
+            if k % CPU_CHUNK == 0:  # a part's first iteration: wait for the others
+                ti.atomic_add(started[None], 1)
+                waited = 0
+                while ti.atomic_or(started[None], 0) < threads and waited < patience:
+                    waited += 1
             x = ti.cast(k, ti.f64)
             for _ in range(steps):
                 x = ti.sqrt(x + 1.0)
             sink[k % threads] += x
 
     me = threading.get_native_id()
-    parts(threads, 1)  # compiled
-    ti.sync()
-    for _ in range(tries):
+
+    def spent(n: int, patience: int) -> dict[int, int]:
+        """Each other thread's CPU time (ns) over one run of ``parts`` of ``n`` parts."""
+        started[None] = 0
         before = _thread_cpu_ns()
-        parts(threads * _CHUNK, 300)
+        parts(n * CPU_CHUNK, 300, patience)
         ti.sync()
-        after = _thread_cpu_ns()
-        spent = {tid: ns - before.get(tid, 0) for tid, ns in after.items() if tid != me}
-        busiest = max(spent.values(), default=0)
-        workers = sorted(tid for tid, ns in spent.items() if ns > busiest / 4)
+        return {tid: ns - before.get(tid, 0) for tid, ns in _thread_cpu_ns().items()
+                if tid != me}
+
+    spent(1, 0)  # compiled
+    # What one part costs a thread that runs it (waiting makes a worker's time longer only).
+    part = max(spent(1, 0).values(), default=0)
+    for _ in range(tries):
+        workers = sorted(tid for tid, ns in spent(threads, 1_000_000).items() if ns > part / 2)
         if len(workers) == threads:
-            cpus = sorted(os.sched_getaffinity(0))[:threads]
-            for tid, cpu in zip(workers, cpus, strict=True):
-                os.sched_setaffinity(tid, {cpu})
+            allowed = os.sched_getaffinity(0)
+            cpus = sorted(allowed)[:threads]
+            try:
+                for tid, cpu in zip(workers, cpus, strict=True):
+                    os.sched_setaffinity(tid, {cpu})
+            except OSError:  # a thread gone, or affinity not ours to set: none pinned
+                for tid in workers:
+                    with contextlib.suppress(OSError):
+                        os.sched_setaffinity(tid, allowed)
+                return ()
             return tuple(cpus)
     return ()

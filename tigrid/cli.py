@@ -658,6 +658,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return 1
     bar.close()
     print(bench.format_table(rows))
+    print(bench.pinned_line(rows))
     print(harness.load_line("end"))
     if args.csv:
         bench.write_csv(rows, args.csv)

@@ -33,6 +33,10 @@ _MMAP_THRESHOLD = 32 * 2**20
 _TRIM_THRESHOLD = 256 * 2**20
 _MALLOC_ENV = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TOP_PAD_")
 
+# Taichi 1.7 gives each CPU thread one contiguous chunk of a range-for, of at least this
+# many iterations (the relaxation's workers and _affinity's kernel rely on it).
+CPU_CHUNK = 512
+
 _requested: dict = {"arch": None, "threads": None}
 _active: dict | None = None  # the settings ti.init ran with; None before init
 _pinned: tuple[int, ...] = ()  # the CPUs Taichi's worker threads were pinned to
@@ -131,7 +135,7 @@ def keep_freed_memory() -> bool:
 def ensure_init() -> None:
     """Initialise Taichi once per process (idempotent), after
     :func:`keep_freed_memory`; then pin its CPU worker threads when :func:`_pin_wanted`
-    (about 0.1 s, once)."""
+    (a few hundredths of a second, once)."""
     global _active, _pinned
     if _active is not None:
         return

@@ -841,10 +841,15 @@ class _Threads:
 def _records(future, result, chunk: Sequence[Task]) -> list[dict] | None:
     """The chunk's records from its ``future`` and the ``result`` fetched with it, also
     when Dask gave up on it; None when a chunk of several tasks failed as a whole (it
-    killed its workers: which task did is not known, so each runs again alone)."""
+    killed its workers: which task did is not known, so each runs again alone).
+
+    The result tells, not the future's status: a worker that dies after the chunk's
+    records were fetched takes the future's key with it, and Dask sets the future back to
+    pending to compute it again (released here, it is not).
+    """
     from distributed import KilledWorker
 
-    if future.status == "finished":
+    if isinstance(result, list):  # run_tasks' records
         return result
     # An erred future's result is (type, exception, traceback); a cancelled one's, the
     # CancelledError.

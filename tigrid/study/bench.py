@@ -28,7 +28,8 @@ DEFAULT_SIZES = (512, 1024, 2048)
 DEFAULT_THREADS = (1, 2)
 COLUMNS = ("grid", "N", "cells", "solver", "threads", "median_ms", "min_ms", "ns_per_cell",
            "iterations", "ns_per_cell_sweep", "x_floor", "first_call_ms", "x_vs_skfmm",
-           "x_vs_1_thread", "iterate_ms", "x_iterate_vs_1_thread", "repeats", "backend")
+           "x_vs_1_thread", "iterate_ms", "x_iterate_vs_1_thread", "repeats", "backend",
+           "pinned")
 
 
 def bench_eikonal(sizes=DEFAULT_SIZES, grids=GRIDS, threads=DEFAULT_THREADS, repeats: int = 7,
@@ -62,7 +63,8 @@ def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame
     out = g.agg(cells=("cells", "first"), median_s=("seconds", "median"),
                 min_s=("seconds", "min"), iterate_s=("iterate_s", "median"),
                 iterations=("iterations", "first"), first_call_s=("warmup_s", "first"),
-                repeats=("seconds", "count"), backend=("backend", "first")).reset_index()
+                repeats=("seconds", "count"), backend=("backend", "first"),
+                pinned=("pinned", "first")).reset_index()
 
     def over(column: str, reference) -> pd.arrays.FloatingArray:
         """The ``column`` of each row's ``reference`` case over the row's own (NA where
@@ -94,6 +96,16 @@ def table(runs: pd.DataFrame, floor: pd.DataFrame | None = None) -> pd.DataFrame
     out["x_floor"] = (out["ns_per_cell_sweep"] / ns_floor).where(relax)
     out["first_call_ms"] = out["first_call_s"] * 1e3
     return out.rename(columns={"size": "N"})[list(COLUMNS)]
+
+
+def pinned_line(rows: pd.DataFrame) -> str:
+    """Which cases ran with Taichi's worker threads pinned one per core, in one line."""
+    pinned = rows[rows["pinned"].fillna("").astype(str) != ""]
+    if pinned.empty:
+        return "Taichi's worker threads: not pinned (see TIGRID_PIN_THREADS)"
+    counts = sorted({int(k) for k in pinned["threads"]})
+    return (f"Taichi's worker threads: pinned one per core (cores {pinned['pinned'].iloc[0]}) "
+            f"in the {', '.join(map(str, counts))}-thread cases (TIGRID_PIN_THREADS=0: not)")
 
 
 def format_table(rows: pd.DataFrame) -> str:

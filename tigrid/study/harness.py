@@ -53,7 +53,7 @@ PHASES = ("validate_s", "load_s", "iterate_s", "store_s")
 # One row per timed solve, in this order (the README documents them for runs.csv).
 RUN_COLUMNS = ("grid", "size", "n_s", "n_t", "cells", "solver", "threads", "repeat",
                "seconds", "iterations", "reached", "t_max", "warmup_s", "init_s", "build_s",
-               "backend") + PHASES
+               "backend", "pinned") + PHASES
 
 
 # -- grids -------------------------------------------------------------------------------------
@@ -168,7 +168,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
     speed, source, spacing = build_grid(case.grid, case.size)
     build_s = time.perf_counter() - clock
     if case.solver == "skfmm":
-        init_s, backend = 0.0, "scikit-fmm"
+        init_s, backend, pinned = 0.0, "scikit-fmm", ""
         solve = _skfmm(speed, source, spacing)
     else:
         from tigrid import runtime
@@ -178,6 +178,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
         runtime.ensure_init()
         init_s = time.perf_counter() - clock
         backend = runtime.settings()["backend"]
+        pinned = ",".join(map(str, runtime.pinned()))
 
         # Every solve writes into the same array, as a caller that solves a grid again
         # and again would (``out=``): a fresh one of 32 MiB or more costs a page fault per 4 kB
@@ -204,7 +205,7 @@ def serve(case: Case, requests: TextIO, replies: TextIO) -> None:
             "repeat": repeat, "seconds": seconds, "iterations": iterations,
             "reached": int(finite.sum()), "t_max": float(T[finite].max()) if finite.any() else 0.0,
             "warmup_s": warmup_s, "init_s": init_s, "build_s": build_s, "backend": backend,
-            **phases}), file=replies, flush=True)
+            "pinned": pinned, **phases}), file=replies, flush=True)
 
 
 # -- the runner --------------------------------------------------------------------------------

@@ -88,6 +88,9 @@ def run_study(sizes=DEFAULT_SIZES, threads=DEFAULT_THREADS, solvers=SOLVERS,
     write_atomic(paths["fit"], fit.to_csv(index=False))
     taichi = runs.loc[runs["solver"] != "skfmm", "backend"].astype(str)
     machine["Taichi backend"] = ", ".join(sorted(set(taichi))) or "-"
+    pinned = runs.loc[runs["pinned"].fillna("").astype(str) != "", "threads"]
+    machine["Taichi's worker threads pinned, one per core"] = (
+        ", ".join(f"{k} threads" for k in sorted(set(pinned))) or "no")
     write_atomic(paths["html"], render_page(runs, summary, fit, machine, study, floor,
                                             fleet_table))
     return paths

@@ -60,9 +60,8 @@ TILE = 32  # at most 32: a tile's changed rows and columns are bits of a 32-bit 
 # its queue costs several atomics per block, on cache lines both workers touch. Measured
 # at 2048^2 on 2 threads: GROUP 1 -> 106/88 ms (random/paper2), 2 -> 82/70, 4 -> 67/63.
 GROUP = 4
-# Taichi 1.7 gives each CPU thread one contiguous chunk of a range-for, of at least this
-# many iterations; one worker sits at the start of each chunk.
-CHUNK = 512
+# One worker sits at the start of each chunk of a range-for that a CPU thread is given.
+CHUNK = runtime.CPU_CHUNK
 # Below this many tiles (about 1250 x 1250 cells) the parallel launch, the queue and the
 # serial parts of a solve eat the gain (measured: none up to 1024 x 1024): one worker.
 MIN_PARALLEL_TILES = 1500
