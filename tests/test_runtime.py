@@ -110,23 +110,50 @@ def test_a_bad_pin_setting_names_the_variable(monkeypatch):
 
 _PINNED = """
 import json, os, threading
+import numpy as np
 from tigrid import runtime
+
+# A thread of the caller's own, busy (numpy's products leave the GIL) while Taichi starts.
+stop, ids = threading.Event(), []
+def busy():
+    ids.append(threading.get_native_id())
+    a = np.ones((300, 300))
+    while not stop.is_set():
+        a @ a
+other = threading.Thread(target=busy)
+other.start()
+while not ids:
+    pass
 runtime.ensure_init()
 me = threading.get_native_id()
 masks = [os.sched_getaffinity(int(tid)) for tid in os.listdir("/proc/self/task")
-         if int(tid) != me]
-print(json.dumps([list(runtime.pinned()), sorted(min(m) for m in masks if len(m) == 1)]))
+         if int(tid) not in (me, ids[0])]
+kept = os.sched_getaffinity(ids[0]) == os.sched_getaffinity(0)
+stop.set()
+other.join()
+print(json.dumps([list(runtime.pinned()), sorted(min(m) for m in masks if len(m) == 1), kept]))
 """
 
 
-@pytest.mark.skipif(runtime.available_cores() < 2 or not hasattr(os, "sched_setaffinity"),
-                    reason="pinning needs Linux and two cores")
+def _can_pin() -> bool:
+    """Linux, two cores, each thread's CPU time in /proc, and affinity ours to set."""
+    if runtime.available_cores() < 2 or not hasattr(os, "sched_setaffinity"):
+        return False
+    try:
+        os.sched_setaffinity(0, os.sched_getaffinity(0))
+    except OSError:
+        return False
+    return os.path.exists(f"/proc/self/task/{os.getpid()}/schedstat")
+
+
+@pytest.mark.skipif(not _can_pin(), reason="pinning needs Linux, two cores and /proc")
 @pytest.mark.parametrize("mode", ["1", "0"])
 def test_each_worker_thread_gets_a_core_of_its_own(mode):
     env = dict(os.environ, TIGRID_THREADS="2", TIGRID_PIN_THREADS=mode)
     out = subprocess.run([sys.executable, "-c", _PINNED], env=env, capture_output=True,
                          text=True, check=True).stdout
-    pinned, alone = json.loads(out.strip().splitlines()[-1])
+    pinned, alone, kept = json.loads(out.strip().splitlines()[-1])
     cpus = sorted(os.sched_getaffinity(0))[:2]
-    # Pinned: two threads (Taichi's workers), one on each of the first two cores.
-    assert (pinned, alone) == ((cpus, cpus) if mode == "1" else ([], []))
+    # Pinned: two threads (Taichi's workers), one on each of the first two cores; never
+    # the caller's busy thread.
+    assert (pinned, alone, kept) == ((cpus, cpus, True) if mode == "1" else ([], [], True))

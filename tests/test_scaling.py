@@ -275,11 +275,14 @@ def test_bench_eikonal_rows_and_csv(tmp_path, capsys):
         assert (r["iterate_ms"] == "") == (r["solver"] == "skfmm")
         assert r["iterate_ms"] == "" or 0 < float(r["iterate_ms"]) <= float(r["median_ms"])
         assert (r["x_iterate_vs_1_thread"] != "") == (r["solver"] == "relax")
-    # Only a worker of two threads, when they take every core, pins them (one per core).
+    # Only a worker of two threads, when they take every core, pins them (one per core;
+    # tests/test_runtime.py checks that it does), and the line says so.
     cores = ",".join(map(str, sorted(os.sched_getaffinity(0))[:2])) \
         if runtime._pin_wanted(2) else ""
-    assert [r["pinned"] for r in rows] == ["", cores, "", ""]
-    assert ("pinned one per core (cores" in printed) == bool(cores)
+    pinned = [r["pinned"] for r in rows]
+    assert pinned in (["", "", "", ""], ["", cores, "", ""])
+    assert (f"2-thread cases on cores {cores}" in printed) == bool(pinned[1])
+    assert ("not pinned" in printed) == (not pinned[1])
     assert float(by[("relax", "1")]["x_vs_1_thread"]) == pytest.approx(1.0)
     assert float(by[("relax", "2")]["x_iterate_vs_1_thread"]) == pytest.approx(
         float(by[("relax", "1")]["iterate_ms"]) / float(by[("relax", "2")]["iterate_ms"]),

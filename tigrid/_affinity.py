@@ -17,6 +17,11 @@ import taichi as ti
 from tigrid.runtime import CPU_CHUNK
 
 
+def threads_now() -> set[int]:
+    """The native ids of this process's threads."""
+    return {int(name) for name in os.listdir("/proc/self/task")}
+
+
 def _thread_cpu_ns() -> dict[int, int]:
     """Each thread of this process: its CPU time so far (ns), from /proc."""
     out = {}
@@ -27,17 +32,19 @@ def _thread_cpu_ns() -> dict[int, int]:
     return out
 
 
-def pin_workers(threads: int, tries: int = 10) -> tuple[int, ...]:
+def pin_workers(threads: int, older: set[int], tries: int = 10) -> tuple[int, ...]:
     """Pin Taichi's CPU worker threads (``threads`` of them, Taichi initialised) one to
     each of the first CPUs of this process's affinity set; returns those CPUs, in order,
     or ``()`` when the workers could not be told apart.
 
-    The workers are the threads, other than this one, that run a kernel of ``threads``
-    equal parts, each of which waits (up to about 20 ms) until every part has started:
-    even a worker queued behind another on a busy core then takes part. A thread took part
-    when it spent at least half of what one part alone costs (timed first). The kernel runs
-    up to ``tries`` times until exactly ``threads`` threads did; each run takes about 1 ms
-    per part here, and more when it waited.
+    The workers are the threads started since ``older`` (the process's threads before
+    ``ti.init``: no thread of the caller's own can be taken for one) that run a kernel of
+    ``threads`` equal parts, each of which waits (a million turns of a loop, about 20 ms
+    here) until every part has started: even a worker queued behind another on a busy
+    core then takes part. A thread took part when it spent at least half of what one part
+    alone costs (timed first). The kernel runs up to ``tries`` times until exactly
+    ``threads`` threads did; each run takes about 1 ms per part here, and more when it
+    waited.
     """
     sink = ti.field(ti.f64, shape=threads)
     started = ti.field(ti.i32, shape=())
@@ -55,16 +62,16 @@ def pin_workers(threads: int, tries: int = 10) -> tuple[int, ...]:
                 x = ti.sqrt(x + 1.0)
             sink[k % threads] += x
 
-    me = threading.get_native_id()
+    older = older | {threading.get_native_id()}
 
     def spent(n: int, patience: int) -> dict[int, int]:
-        """Each other thread's CPU time (ns) over one run of ``parts`` of ``n`` parts."""
+        """Each newer thread's CPU time (ns) over one run of ``parts`` of ``n`` parts (on
+        the CPU a kernel has returned when it is done)."""
         started[None] = 0
         before = _thread_cpu_ns()
         parts(n * CPU_CHUNK, 300, patience)
-        ti.sync()
         return {tid: ns - before.get(tid, 0) for tid, ns in _thread_cpu_ns().items()
-                if tid != me}
+                if tid not in older}
 
     spent(1, 0)  # compiled
     # What one part costs a thread that runs it (waiting makes a worker's time longer only).

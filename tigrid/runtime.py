@@ -17,11 +17,14 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import io
+import logging
 import os
 import platform
 
 # Taichi prints a banner on import and on ti.init; tigrid's stdout carries JSON and tables.
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+
+log = logging.getLogger(__name__)
 
 ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 _CPU_BACKENDS = {"x64": "cpu", "arm64": "cpu"}
@@ -33,8 +36,9 @@ _MMAP_THRESHOLD = 32 * 2**20
 _TRIM_THRESHOLD = 256 * 2**20
 _MALLOC_ENV = ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TOP_PAD_")
 
-# Taichi 1.7 gives each CPU thread one contiguous chunk of a range-for, of at least this
-# many iterations (the relaxation's workers and _affinity's kernel rely on it).
+# Taichi 1.7 cuts a CPU range-for into parts of at least this many contiguous iterations,
+# which its threads take one after the other from a shared counter (the relaxation's
+# workers and _affinity's kernel each sit at the start of a part).
 CPU_CHUNK = 512
 
 _requested: dict = {"arch": None, "threads": None}
@@ -134,14 +138,21 @@ def keep_freed_memory() -> bool:
 
 def ensure_init() -> None:
     """Initialise Taichi once per process (idempotent), after
-    :func:`keep_freed_memory`; then pin its CPU worker threads when :func:`_pin_wanted`
-    (a few hundredths of a second, once)."""
+    :func:`keep_freed_memory`; then, as ``TIGRID_PIN_THREADS`` says (see the module's
+    docstring), pin its CPU worker threads one per core (a few hundredths of a second,
+    once; nothing is pinned where that fails: it only makes kernels faster)."""
     global _active, _pinned
     if _active is not None:
         return
     wanted = _resolve()
     keep_freed_memory()
     import taichi as ti
+
+    pin = _pin_wanted(wanted["threads"])
+    if pin:
+        from tigrid import _affinity
+
+        older = _affinity.threads_now()  # none of them can be one of Taichi's workers
 
     with contextlib.redirect_stdout(io.StringIO()):
         ti.init(
@@ -157,10 +168,11 @@ def ensure_init() -> None:
     actual = ti.lang.impl.current_cfg().arch
     wanted["backend"] = str(actual).rsplit(".", 1)[-1]
     _active = wanted
-    if wanted["backend"] in ("x64", "arm64") and _pin_wanted(wanted["threads"]):
-        from tigrid import _affinity
-
-        _pinned = _affinity.pin_workers(wanted["threads"])
+    if pin and wanted["backend"] in ("x64", "arm64"):
+        try:
+            _pinned = _affinity.pin_workers(wanted["threads"], older)
+        except Exception as exc:  # an optimisation only: never a reason not to run
+            log.debug("Taichi's worker threads not pinned: %s", exc)
 
 
 def initialized() -> bool:
@@ -216,8 +228,10 @@ def _pin_mode() -> str:
 
 def _pin_wanted(threads: int) -> bool:
     """Whether to pin ``threads`` CPU workers: ``TIGRID_PIN_THREADS=1`` whenever there are
-    CPUs for them, ``auto`` when they are as many as the CPUs this process may use (it
-    then uses all of them, one worker each), ``0`` never; on Linux only."""
+    CPUs for them (the first ones of the process's affinity set, as ``taskset`` gives
+    it: two such processes take the same ones), ``auto`` when they are as many as the
+    CPUs this process may use (it then uses all of them, one worker each), ``0`` never;
+    on Linux only."""
     mode = _pin_mode()
     cores = available_cores()
     if mode == "0" or threads < 2 or threads > cores or not hasattr(os, "sched_setaffinity"):

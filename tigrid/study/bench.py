@@ -103,9 +103,10 @@ def pinned_line(rows: pd.DataFrame) -> str:
     pinned = rows[rows["pinned"].fillna("").astype(str) != ""]
     if pinned.empty:
         return "Taichi's worker threads: not pinned (see TIGRID_PIN_THREADS)"
-    counts = sorted({int(k) for k in pinned["threads"]})
-    return (f"Taichi's worker threads: pinned one per core (cores {pinned['pinned'].iloc[0]}) "
-            f"in the {', '.join(map(str, counts))}-thread cases (TIGRID_PIN_THREADS=0: not)")
+    cases = sorted({(int(k), str(cores)) for k, cores in zip(pinned["threads"],
+                                                             pinned["pinned"], strict=True)})
+    where = "; ".join(f"{k}-thread cases on cores {cores}" for k, cores in cases)
+    return f"Taichi's worker threads: pinned one per core: {where} (TIGRID_PIN_THREADS=0: not)"
 
 
 def format_table(rows: pd.DataFrame) -> str:
