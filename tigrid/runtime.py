@@ -168,7 +168,7 @@ def ensure_init() -> None:
     actual = ti.lang.impl.current_cfg().arch
     wanted["backend"] = str(actual).rsplit(".", 1)[-1]
     _active = wanted
-    if pin and wanted["backend"] in ("x64", "arm64"):
+    if pin and wanted["backend"] in _CPU_BACKENDS:
         try:
             _pinned = _affinity.pin_workers(wanted["threads"], older)
         except Exception as exc:  # an optimisation only: never a reason not to run
@@ -209,7 +209,7 @@ def fallback_warning() -> str | None:
 def is_cpu() -> bool:
     """Whether kernels run on the host CPU (Taichi backends x64 / arm64)."""
     ensure_init()
-    return _active["backend"] in ("x64", "arm64")
+    return _active["backend"] in _CPU_BACKENDS
 
 
 def pinned() -> tuple[int, ...]:
@@ -237,4 +237,3 @@ def _pin_wanted(threads: int) -> bool:
     if mode == "0" or threads < 2 or threads > cores or not hasattr(os, "sched_setaffinity"):
         return False
     return mode == "1" or threads == cores
-

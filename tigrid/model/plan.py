@@ -462,7 +462,7 @@ def _known(table: dict, allowed: tuple[str, ...], source: str, where: str,
         if key not in allowed:
             close = difflib.get_close_matches(str(key), allowed, n=1)
             hint = f" (did you mean '{prefix}{close[0]}'?)" if close else ""
-            _require(False, source, where, f"key '{prefix}{key}': unknown key{hint}")
+            raise PlanFileError(f"{source}: {where}: key '{prefix}{key}': unknown key{hint}")
 
 
 def _is_number(value: Any) -> bool:
